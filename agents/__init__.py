@@ -1,0 +1,1 @@
+"""The hubs (agents): information sets and the allocation policies (pure logic)."""

@@ -1,0 +1,67 @@
+"""The centralised versions of the policies: one planner that senses what any hub senses and decides
+for every idle drone at once (the paper's Algorithm 1 over all of N^idle; one assignment problem for
+Hungarian; one greedy pass for EDD).
+
+It serves as the reference the decentralised hubs must reproduce when every hub sees every package
+under the complete graph; the drones respond in the same hub-blocked order the turn protocol draws.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.infoset import TaskBook
+from agents.policy import IDLE, HubView, Policy
+from comms.messages import TickReport
+from comms.protocol import TurnSchedule
+from world.scenario import Scenario
+from world.travel import Spread
+
+
+class CentralPlanner:
+    def __init__(self, scenario: Scenario, policy: Policy, schedule: TurnSchedule, spread: Spread,
+                 hub_of: list[int]) -> None:
+        self.policy = policy
+        self._schedule = schedule
+        self._book = TaskBook(scenario, spread)
+        self._hub_of = hub_of
+        self._k = scenario.n_hubs
+
+    def plan(self, reports: list[TickReport]) -> tuple[dict[int, tuple[tuple[int, int], ...]], int]:
+        """Every hub's dispatches for this tick, and the rounds used."""
+        t = reports[0].t
+        for report in reports:
+            self._book.add(report.new_tasks)
+        idle = {report.hub: report.idle for report in reports}
+        cols = self._book.columns(t)
+        choice: dict[int, int] = {}
+        rounds = 0
+        for r in range(1, self.policy.max_rounds + 1):
+            rounds = r
+            drones = [d for h in self._schedule.hub_order(t, r) for d in self._schedule.drone_order(t, r, idle[h])]
+            hubs = np.array([self._hub_of[d] - 1 for d in drones], dtype=int)
+            k = len(cols.tasks)
+            view = HubView(
+                t=t,
+                drones=np.array(drones, dtype=int),
+                tasks=cols.tasks,
+                deadlines=cols.deadlines,
+                p=(cols.p[:, hubs] * cols.in_range[:, hubs]).T if drones else np.zeros((0, k)),
+                current=np.array([cols.index.get(choice.get(d, -1), IDLE) for d in drones], dtype=int),
+                claim_best=np.zeros(k),
+                claim_fail=np.ones(k),
+                pending_drones=np.zeros(0, dtype=int),
+                pending=np.zeros((0, k)),
+            )
+            x = self.policy.respond(view)
+            new = {d: int(cols.tasks[c]) for d, c in zip(drones, x) if c != IDLE}
+            changed = new != choice
+            choice = new
+            if not changed:
+                break
+        for task in choice.values():
+            self._book.mark_attempted(task)
+        per_hub: dict[int, list[tuple[int, int]]] = {h: [] for h in idle}
+        for d, task in sorted(choice.items()):
+            per_hub[self._hub_of[d]].append((d, task))
+        return {h: tuple(c) for h, c in per_hub.items()}, rounds

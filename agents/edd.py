@@ -1,0 +1,28 @@
+"""Earliest Due Date first: each idle drone, in turn, takes the available package with the earliest
+deadline among those it can reach (p > 0) and that no drone it observes has chosen. (SCoBA.jl's EDD
+keeps the *latest* deadline through a loop without a break; this is the rule as named.)"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.policy import IDLE, HubView
+
+
+@dataclass(frozen=True)
+class EDD:
+    max_rounds: int = 1
+    name: str = "edd"
+
+    def respond(self, view: HubView) -> np.ndarray:
+        free = ~view.claimed
+        x = np.full(len(view.current), IDLE)
+        for i in range(len(x)):
+            candidates = np.flatnonzero(free & (view.p[i] > 0.0))
+            if candidates.size:
+                k = int(candidates[np.argmin(view.deadlines[candidates])])
+                x[i] = k
+                free[k] = False
+        return x

@@ -1,0 +1,56 @@
+"""Iterative Best Response (the paper's Algorithm 1), one hub's turn.
+
+Each idle drone in turn picks the package of largest marginal contribution to its locally observed
+welfare, U_i(k) = W_i(k, x_-i) - W_i(idle, x_-i), given the current choices x_-i of every drone it
+observes (its own hub's and the observed hubs'). As in Algorithm 1, k* starts idle with u* = 0 and
+only a strictly larger U replaces it, scanning packages in increasing number; a drone whose best
+response differs from its current choice switches and marks the round as changed.
+
+Local welfare (``welfare``):
+- ``"max"`` (the paper's equation): W = sum_k max_{j: x_j = k} p_jk, so U_i(k) = max(0, p_ik - best_k);
+- ``"at-least-one"`` (the paper's public code): W = sum_k 1 - prod_{j: x_j = k} (1 - p_jk), so
+  U_i(k) = p_ik * prod_{j != i: x_j = k} (1 - p_jk).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.policy import IDLE, HubView
+
+
+def marginal_gains(view: HubView, x: np.ndarray, i: int, welfare: str) -> np.ndarray:
+    """U_i(k) for every available package k, given the other drones' choices ``x``."""
+    others = [(j, k) for j, k in enumerate(x) if k != IDLE and j != i]
+    if welfare == "max":
+        best = view.claim_best.copy()
+        for j, k in others:
+            if view.p[j, k] > best[k]:
+                best[k] = view.p[j, k]
+        return np.maximum(view.p[i] - best, 0.0)
+    fail = view.claim_fail.copy()
+    for j, k in others:
+        fail[k] *= 1.0 - view.p[j, k]
+    return view.p[i] * fail
+
+
+def best_response(gains: np.ndarray) -> int:
+    if gains.size == 0:
+        return IDLE
+    k = int(np.argmax(gains))
+    return k if gains[k] > 0.0 else IDLE
+
+
+@dataclass(frozen=True)
+class IBR:
+    welfare: str = "max"
+    max_rounds: int = 500
+    name: str = "ibr"
+
+    def respond(self, view: HubView) -> np.ndarray:
+        x = view.current.copy()
+        for i in range(len(x)):
+            x[i] = best_response(marginal_gains(view, x, i, self.welfare))
+        return x

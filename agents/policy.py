@@ -1,0 +1,55 @@
+"""The typed API every allocation policy implements.
+
+A policy is a pure function from one hub's view of a planning turn (its information set I_i(t)
+reduced to arrays) to the tentative choices of that hub's idle drones. It holds no state between
+calls and draws no random numbers: the order in which drones respond is the turn protocol's
+(:mod:`comms.protocol`), so a policy is deterministic given its view.
+
+``max_rounds`` is the number of rounds of turns the policy takes per tick: IBR iterates until no
+proposal changes; one-shot policies (EDD, Hungarian) take a single round.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+IDLE = -1
+"""A choice index meaning: stay idle at the hub."""
+
+
+@dataclass(frozen=True)
+class HubView:
+    """What a hub knows when its turn comes, over the available packages K'_it (eq. (6)).
+
+    Rows of ``p`` and ``current`` are the hub's idle drones *in the order in which they respond*;
+    columns are the available packages, sorted by package number.
+    """
+
+    t: int
+    drones: np.ndarray  # (n,) own idle drones, in response order
+    tasks: np.ndarray  # (K,) package numbers
+    deadlines: np.ndarray  # (K,) window ends
+    p: np.ndarray  # (n, K) success probability p_ik(t) of each own idle drone
+    current: np.ndarray  # (n,) current tentative choice (column index or IDLE)
+    claim_best: np.ndarray  # (K,) max p over the observed hubs' drones currently choosing each package
+    claim_fail: np.ndarray  # (K,) product of (1 - p) over those drones
+    pending_drones: np.ndarray  # (m,) observed hubs' idle drones that have not proposed yet this tick
+    pending: np.ndarray  # (m, K) their p (0 outside their hub's sensing region)
+
+    @property
+    def claimed(self) -> np.ndarray:
+        """Packages that some observed hub's drone currently chooses."""
+        return self.claim_fail < 1.0
+
+
+@runtime_checkable
+class Policy(Protocol):
+    name: str
+    max_rounds: int
+
+    def respond(self, view: HubView) -> np.ndarray:
+        """The (n,) choices of the hub's idle drones: column indices into ``view.tasks`` or IDLE."""
+        ...

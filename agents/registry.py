@@ -1,0 +1,19 @@
+"""Policies by name, built from a validated configuration."""
+
+from __future__ import annotations
+
+from agents.edd import EDD
+from agents.hungarian import Hungarian
+from agents.ibr import IBR
+from agents.policy import Policy
+from world.config import SimulationConfig
+
+
+def make_policy(config: SimulationConfig) -> Policy:
+    if config.policy == "ibr":
+        return IBR(welfare=config.welfare, max_rounds=config.max_rounds)
+    if config.policy == "edd":
+        return EDD()
+    if config.policy == "hungarian":
+        return Hungarian()
+    raise ValueError(f"policy {config.policy!r} is not available")

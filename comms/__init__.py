@@ -1,0 +1,1 @@
+"""Communication: graphs, the turn protocol, messages and their transports."""

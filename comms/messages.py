@@ -1,0 +1,68 @@
+"""The messages of one planning tick, as the world and the hubs exchange them.
+
+Both transports carry exactly these: the in-process bus passes the objects, the Zenoh deployment
+serialises them. A tick t runs:
+
+1. world -> each hub h: :class:`TickReport` (new packages in h's sensing region, what h's drones found
+   on arrival, which of h's drones are idle at their hub);
+2. hub h -> its observers: :class:`HubStatus` (its drones idle at t, i.e. a_j(t-1) = idle: part of
+   the observers' information set, eq. (5));
+3. rounds r = 1, 2, ... of turns: hub h -> its observers and the world: :class:`Proposal` (tentative
+   choices of its idle drones, and whether they changed in this round); the world ends the rounds
+   when no proposal of a round changed, or at the policy's round limit;
+4. world -> every hub: :class:`Commit` (the last proposals are the tick's dispatches).
+
+Hubs never forward packages: a hub knows only what it senses, and the decisions of those it observes.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from world.tasks import Task
+
+
+class ArrivalOutcome(str, enum.Enum):
+    DELIVERED = "delivered"
+    FOUND_DONE = "found-done"  # another drone completed it first: a wasted trip
+    TOO_LATE = "too-late"  # arrived after the window closed
+
+
+@dataclass(frozen=True, slots=True)
+class Arrival:
+    drone: int
+    task: int
+    time: float
+    outcome: ArrivalOutcome
+
+
+@dataclass(frozen=True, slots=True)
+class TickReport:
+    t: int
+    hub: int
+    new_tasks: tuple[Task, ...]
+    arrivals: tuple[Arrival, ...]
+    idle: tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class HubStatus:
+    t: int
+    hub: int
+    idle: tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Proposal:
+    t: int
+    round: int
+    hub: int
+    choices: tuple[tuple[int, int], ...]  # (drone, task) for the hub's idle drones that go
+    changed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Commit:
+    t: int
+    rounds: int

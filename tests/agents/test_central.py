@@ -1,0 +1,26 @@
+"""With every hub seeing every package and the complete graph, the hubs' turns over the bus must
+reproduce the centralised policy exactly, package by package."""
+
+import pytest
+
+from comms.local import run_centralized_episode, run_episode
+from world.config import load
+
+
+@pytest.mark.parametrize("policy,welfare", [("ibr", "max"), ("ibr", "at-least-one"), ("edd", "max"),
+                                            ("hungarian", "max")])
+def test_all_seeing_complete_graph_equals_centralised(policy, welfare):
+    for trial in range(4):
+        config = load(policy=policy, welfare=welfare, sensing_radius_km=100.0, seed=13)
+        a, b = run_episode(config, trial), run_centralized_episode(config, trial)
+        assert a.outcomes == b.outcomes
+        assert a.dispatches == b.dispatches
+
+
+def test_limited_sensing_or_sparse_graph_differs_from_centralised():
+    """The equality above is not vacuous: without full information the hubs decide differently."""
+    differs = 0
+    for trial in range(4):
+        config = load(policy="ibr", graph="empty", sensing_radius_km=100.0, seed=13)
+        differs += run_episode(config, trial).outcomes != run_centralized_episode(config, trial).outcomes
+    assert differs > 0

@@ -1,0 +1,89 @@
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from agents.ibr import IBR, marginal_gains
+from agents.policy import IDLE, HubView
+from comms.local import run_episode
+from world.config import load
+from world.world import World
+
+
+def _view(rng, n, k, claims=True):
+    p = np.round(rng.random((n, k)), 2) * (rng.random((n, k)) < 0.85)
+    c = (rng.random(k) * (rng.random(k) < 0.3)) if claims else np.zeros(k)
+    return HubView(t=0, drones=np.arange(n), tasks=np.arange(k), deadlines=np.zeros(k), p=p,
+                   current=np.full(n, IDLE), claim_best=c, claim_fail=1 - c,
+                   pending_drones=np.zeros(0, int), pending=np.zeros((0, k)))
+
+
+def _converge(policy, view, rounds=500):
+    x = view.current
+    for _ in range(rounds):
+        new = policy.respond(HubView(**{**view.__dict__, "current": x}))
+        if np.array_equal(new, x):
+            return x
+        x = new
+    raise AssertionError("no convergence")
+
+
+@pytest.mark.parametrize("welfare", ["max", "at-least-one"])
+def test_converged_profile_is_a_nash_equilibrium(welfare):
+    rng = np.random.default_rng(7)
+    ibr = IBR(welfare=welfare)
+    for _ in range(200):
+        view = _view(rng, int(rng.integers(1, 7)), int(rng.integers(1, 9)))
+        x = _converge(ibr, view)
+        for i in range(len(x)):
+            gains = marginal_gains(view, x, i, welfare)
+            mine = gains[x[i]] if x[i] != IDLE else 0.0
+            assert mine >= gains.max() - 1e-12 and mine >= 0.0
+
+
+def test_marginal_contribution_of_the_max_welfare():
+    view = HubView(t=0, drones=np.arange(2), tasks=np.arange(2), deadlines=np.zeros(2),
+                   p=np.array([[0.9, 0.5], [0.6, 0.4]]), current=np.array([IDLE, 0]),
+                   claim_best=np.array([0.0, 0.45]), claim_fail=np.array([1.0, 0.55]),
+                   pending_drones=np.zeros(0, int), pending=np.zeros((0, 2)))
+    # drone 0 facing drone 1 on package 0 (0.6) and an observed claim of 0.45 on package 1
+    np.testing.assert_allclose(marginal_gains(view, view.current, 0, "max"), [0.3, 0.05])
+    np.testing.assert_allclose(marginal_gains(view, view.current, 0, "at-least-one"), [0.9 * 0.4, 0.5 * 0.55])
+    assert IBR().respond(view)[0] == 0
+
+
+def test_ties_go_to_the_lowest_package_and_zero_gain_stays_idle():
+    view = HubView(t=0, drones=np.arange(1), tasks=np.arange(3), deadlines=np.zeros(3),
+                   p=np.array([[0.0, 1.0, 1.0]]), current=np.array([2]),
+                   claim_best=np.zeros(3), claim_fail=np.ones(3),
+                   pending_drones=np.zeros(0, int), pending=np.zeros((0, 3)))
+    assert IBR().respond(view)[0] == 1
+    blocked = HubView(**{**view.__dict__, "claim_best": np.ones(3), "claim_fail": np.zeros(3)})
+    assert IBR().respond(blocked)[0] == IDLE
+
+
+def _duplicates(monkeypatch, config, trials):
+    """Packages that got two or more drones in one step, and wasted trips, over the trials."""
+    per_tick = Counter()
+    original = World.dispatch
+
+    def dispatch(world, t, hub, choices):
+        for _, task in choices:
+            per_tick[(trial, t, task)] += 1
+        return original(world, t, hub, choices)
+
+    monkeypatch.setattr(World, "dispatch", dispatch)
+    wasted = 0
+    for trial in range(trials):
+        wasted += run_episode(config, trial).wasted_trips
+    return sum(1 for n in per_tick.values() if n > 1), wasted
+
+
+def test_complete_graph_never_sends_two_drones_to_one_package(monkeypatch):
+    dup, _ = _duplicates(monkeypatch, load(policy="ibr", conflict="high", seed=1), 6)
+    assert dup == 0
+
+
+def test_empty_graph_can(monkeypatch):
+    dup, wasted = _duplicates(monkeypatch, load(policy="ibr", graph="empty", conflict="high", seed=1), 6)
+    assert dup > 0 and wasted > 0

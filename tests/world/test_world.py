@@ -1,0 +1,117 @@
+import math
+from collections import defaultdict
+
+import pytest
+
+from comms.local import Episode, run_episode
+from comms.messages import ArrivalOutcome
+from world.config import load
+from world.scenario import Scenario, depot_locations
+from world.tasks import Task
+from world.world import World, drone_hubs
+
+
+class Recorder:
+    """Wraps World.dispatch to keep every applied flight."""
+
+    def __init__(self, monkeypatch):
+        self.flights = []  # (t, hub, drone, task, idle_from)
+        original = World.dispatch
+        rec = self
+
+        def dispatch(world, t, hub, choices):
+            refused = original(world, t, hub, choices)
+            for drone, task in choices:
+                rec.flights.append((t, hub, drone, task, world._idle_from[drone]))
+            return refused
+
+        monkeypatch.setattr(World, "dispatch", dispatch)
+
+
+def test_drones_split_evenly():
+    assert drone_hubs(15, 5) == [1] * 3 + [2] * 3 + [3] * 3 + [4] * 3 + [5] * 3
+    hubs = drone_hubs(17, 5)
+    assert [hubs.count(h) for h in range(1, 6)] == [4, 4, 3, 3, 3]
+
+
+@pytest.mark.parametrize("policy,graph", [("ibr", "complete"), ("ibr", "empty"), ("edd", "ring"),
+                                          ("hungarian", "star")])
+def test_conservation_and_no_double_booking(monkeypatch, policy, graph):
+    rec = Recorder(monkeypatch)
+    result = run_episode(load(policy=policy, graph=graph, seed=11), trial=0)
+    # every package ends exactly once, in time or late
+    assert len(result.outcomes) == result.packages
+    assert len({o.task for o in result.outcomes}) == result.packages
+    assert result.delivered + result.late == result.packages
+    assert result.rejected == 0
+    # no drone is dispatched while away: its flights do not overlap
+    per_drone = defaultdict(list)
+    for t, hub, drone, task, idle_from in rec.flights:
+        per_drone[drone].append((t, idle_from))
+    for flights in per_drone.values():
+        for (t0, back0), (t1, _) in zip(flights, flights[1:]):
+            assert t1 >= back0 > t0
+    # every delivery was made by a drone that flew to that package
+    flown = {(drone, task) for _, _, drone, task, _ in rec.flights}
+    for o in result.outcomes:
+        if o.delivered:
+            assert (o.drone, o.task) in flown
+
+
+def test_first_arrival_claims_and_later_ones_are_wasted():
+    scenario = Scenario(depot_locations(5))
+    lat, lon = (scenario.hubs[0] + scenario.hubs[1]) / 2  # between hubs 1 and 2, seen by both
+    task = Task(id=0, reveal=0, start=5.0, deadline=150.0, lat=float(lat), lon=float(lon))
+    world = World(scenario, [task], 15, travel_key=7)
+    world.begin_tick(0)
+    assert world.dispatch(0, 1, ((0, 0),)) == [] and world.dispatch(0, 2, ((3, 0),)) == []
+    arrivals = [a for t in range(1, 200) for r in world.begin_tick(t) for a in r.arrivals]
+    first, second = sorted(arrivals, key=lambda a: a.time)
+    assert first.outcome is ArrivalOutcome.DELIVERED and second.outcome is ArrivalOutcome.FOUND_DONE
+    result = world.finish(200)
+    assert result.delivered == 1 and result.wasted_trips == 1
+    assert result.outcomes[0].drone == first.drone
+    assert result.outcomes[0].time == max(first.time, task.start)
+
+
+def test_a_drone_arriving_after_the_window_delivers_nothing():
+    scenario = Scenario(depot_locations(5))
+    lat, lon = scenario.hubs[0] + 0.02
+    task = Task(id=0, reveal=0, start=0.5, deadline=0.6, lat=float(lat), lon=float(lon))
+    world = World(scenario, [task], 5, travel_key=1)
+    world.begin_tick(0)
+    world.dispatch(0, 1, ((0, 0),))
+    result = world.finish(200)
+    assert result.delivered == 0 and result.too_late_arrivals == 1 and result.late == 1
+
+
+def test_a_dispatch_outside_the_action_set_is_refused():
+    episode = Episode.build(load(seed=2), trial=0)
+    world = episode.world
+    world.begin_tick(0)
+    far = next(k for k in world.tasks if not world.visible[k.id, 0])
+    assert world.dispatch(0, 1, ((0, far.id),)) == [f"package {far.id} is outside hub 1's sensing region"]
+    assert "not hub 1's" in world.dispatch(0, 1, ((5, 0),))[0]
+    future = next(k for k in world.tasks if k.reveal > 0)
+    assert "not revealed" in world.dispatch(0, 2, ((3, future.id),))[0]
+    assert world.rejected == 3 and world.dispatches == 0
+
+
+def test_same_seed_gives_identical_episodes_and_other_seeds_differ():
+    c = load(seed=9)
+    a, b = run_episode(c, 1), run_episode(c, 1)
+    assert a.outcomes == b.outcomes and a.rounds == b.rounds
+    assert run_episode(load(seed=10), 1).outcomes != a.outcomes
+
+
+def test_travel_samples_are_common_random_numbers():
+    """The same drone flying to the same package draws the same time, whatever the policy did before."""
+    w1 = Episode.build(load(seed=4), 0).world
+    w2 = Episode.build(load(seed=4, policy="edd"), 0).world
+    for w in (w1, w2):
+        w.begin_tick(0)
+    k = next(k for k in w1.tasks if w1.visible[k.id, 0])
+    w1.dispatch(0, 1, ((0, k.id),))
+    w2.dispatch(0, 1, ((0, k.id),))
+    assert w1._events == w2._events and w1._idle_from == w2._idle_from
+    assert math.isfinite(w1._events[0][0])

@@ -1,0 +1,116 @@
+"""Validated configuration of an experiment: one episode's parameters plus the trials to run.
+
+Loaded from TOML (``--config FILE.toml``) and overridden by command-line flags; a misspelt key, a
+wrong type or an out-of-range value is an error, never a silent default.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from comms import graphs
+from world.scenario import DEPOT_COUNTS, SENSING_RADIUS_KM, Conflict
+from world.travel import Spread
+
+PolicyName = Literal["ibr", "edd", "hungarian", "scoba"]
+Welfare = Literal["max", "at-least-one"]
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run; its message is one line for the user."""
+
+
+class SimulationConfig(BaseModel):
+    """Everything that determines a batch of episodes (given the seed, the results are fixed).
+
+    Defaults are the paper's default configuration and the reference's experiment protocol.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    policy: PolicyName = "ibr"
+    graph: str = Field("complete", description="complete | star | ring | empty | gammaK | edge-list file")
+    undirected: bool = False
+    depots: Literal[5, 6, 10] = 5
+    drones: int = Field(15, ge=1)
+    p_new: float = Field(0.5, ge=0.0, le=1.0, allow_inf_nan=False)
+    window: float = Field(30.0, gt=0.0, allow_inf_nan=False, description="nominal window w, minutes")
+    horizon: int = Field(200, ge=1, description="steps T of one minute")
+    arrivals_until: int = Field(100, ge=0, description="new packages arrive only while t < this")
+    conflict: Conflict = Conflict.NOMINAL
+    init: int | None = Field(None, ge=0, description="initial packages; default ceil(1.5 n)")
+    sensing_radius_km: float = Field(SENSING_RADIUS_KM, gt=0.0, allow_inf_nan=False)
+    spread: Spread = Field(Spread.STD, description="how mu/3 is read, for the world's travel times")
+    planner_spread: Spread | None = Field(None, description="the policies' reading; default: the world's")
+    welfare: Welfare = Field("max", description="IBR local welfare: max over drones, or at-least-one")
+    max_rounds: int = Field(500, ge=1, description="IBR's round limit")
+    seed: int = Field(0, ge=0)
+    trials: int = Field(1, ge=1)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _coerce_file_values(cls, data: Any) -> Any:
+        # Strict mode keeps "3" from becoming 3; still let an integer stand for a float and a string
+        # for an enum, as TOML and the command line write them.
+        if isinstance(data, dict):
+            data = dict(data)
+            for key in ("p_new", "window", "sensing_radius_km"):
+                if isinstance(data.get(key), int) and not isinstance(data.get(key), bool):
+                    data[key] = float(data[key])
+            for key, enum in (("conflict", Conflict), ("spread", Spread), ("planner_spread", Spread)):
+                if isinstance(data.get(key), str):
+                    try:
+                        data[key] = enum(data[key])
+                    except ValueError:
+                        pass
+        return data
+
+    @model_validator(mode="after")
+    def _graph_exists(self) -> SimulationConfig:
+        graphs.build(self.graph, self.depots, make_undirected=self.undirected)
+        return self
+
+    @property
+    def initial_packages(self) -> int:
+        return math.ceil(1.5 * self.drones) if self.init is None else self.init
+
+    @property
+    def planner(self) -> Spread:
+        return self.spread if self.planner_spread is None else self.planner_spread
+
+    def comm_graph(self):
+        return graphs.build(self.graph, self.depots, make_undirected=self.undirected)
+
+
+def _one_line(err: ValidationError | graphs.GraphError) -> str:
+    if isinstance(err, graphs.GraphError):
+        return str(err)
+    first = err.errors()[0]
+    where = ".".join(str(p) for p in first["loc"]) or "config"
+    if first["type"] == "extra_forbidden":
+        return f"unknown setting {where!r}"
+    if first["type"] == "value_error" and isinstance(first.get("ctx", {}).get("error"), graphs.GraphError):
+        return str(first["ctx"]["error"])
+    return f"{where}: {first['msg']} (got {first.get('input')!r})"
+
+
+def load(path: str | None = None, **overrides: Any) -> SimulationConfig:
+    """A configuration from an optional TOML file, with non-None overrides applied on top."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return SimulationConfig.model_validate(data)
+    except (ValidationError, graphs.GraphError) as e:
+        raise ConfigError(_one_line(e)) from None

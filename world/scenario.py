@@ -1,0 +1,155 @@
+"""The North San Francisco delivery scenario: Halton points, travel-time matrix, depots, package boxes.
+
+The data files in ``world/data`` are copied from the project's shared scenario data; ``PROVENANCE.md``
+beside them says where each comes from. Distances use the haversine formula on a spherical Earth (the
+references pass degrees to ``cos``, which stretches east-west distances by about 26 %).
+
+Mean travel time from a hub to a location: both ends are snapped to their nearest Halton point (a
+k-d tree on locally projected kilometres) and the matrix entry is read, in minutes. When both ends snap
+to the same point (a matrix diagonal entry of 0) the references fall back to distance / speed with a
+speed of 0.00777 km/s; so does this module. The matrix sentinel 100000 s means unreachable and becomes
+``inf`` (success probability 0).
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+EARTH_RADIUS_KM = 6371.0088
+UNREACHABLE_SECONDS = 100000.0
+FALLBACK_SPEED_KM_PER_S = 0.00777
+SENSING_RADIUS_KM = 5.0
+DEPOT_COUNTS = (5, 6, 10)
+
+
+class Conflict(str, enum.Enum):
+    """Spatial-conflict level: which box packages are drawn from.
+
+    ``nominal`` is the box that goes with the depot count (the SCoBA box for 5 depots, the paper's
+    code's boxes for 6 and 10); ``low``, ``mid`` and ``high`` are the paper's conflict levels (Mid is
+    the 5-depot nominal box).
+    """
+
+    NOMINAL = "nominal"
+    LOW = "low"
+    MID = "mid"
+    HIGH = "high"
+
+
+@dataclass(frozen=True)
+class Box:
+    lat: tuple[float, float]
+    lon: tuple[float, float]
+
+
+def haversine_km(lat1, lon1, lat2, lon2) -> np.ndarray:
+    """Great-circle distance in kilometres (inputs in degrees, broadcastable)."""
+    phi1, phi2 = np.radians(lat1), np.radians(lat2)
+    dphi = phi2 - phi1
+    dlmb = np.radians(np.asarray(lon2) - np.asarray(lon1))
+    a = np.sin(dphi / 2) ** 2 + np.cos(phi1) * np.cos(phi2) * np.sin(dlmb / 2) ** 2
+    return 2 * EARTH_RADIUS_KM * np.arcsin(np.sqrt(a))
+
+
+def _data_text(name: str) -> str:
+    return resources.files("world").joinpath("data", name).read_text()
+
+
+@functools.cache
+def _tables() -> tuple[np.ndarray, np.ndarray, dict, dict]:
+    points = np.loadtxt(resources.files("world").joinpath("data", "halton_points.csv"), delimiter=",", skiprows=1)
+    seconds = np.loadtxt(resources.files("world").joinpath("data", "travel_time_seconds.csv"), delimiter=",")
+    depots = tomllib.loads(_data_text("depots.toml"))["depots"]
+    boxes = tomllib.loads(_data_text("boxes.toml"))["boxes"]
+    return points[:, 1:3].copy(), seconds, depots, boxes
+
+
+class CityMap:
+    """The city: Halton points with their travel-time matrix, and nearest-point snapping."""
+
+    def __init__(self) -> None:
+        points, seconds, _, _ = _tables()
+        self.points = points
+        minutes = seconds / 60.0
+        minutes[seconds >= UNREACHABLE_SECONDS] = np.inf
+        self.minutes = minutes
+        self._lat0 = math.radians(float(points[:, 0].mean()))
+        self._tree = cKDTree(self._project(points[:, 0], points[:, 1]))
+
+    def _project(self, lat, lon) -> np.ndarray:
+        """Local equirectangular kilometres: exact enough over a city to find the nearest point."""
+        k = math.pi / 180.0 * EARTH_RADIUS_KM
+        return np.column_stack([np.asarray(lat, float) * k, np.asarray(lon, float) * k * math.cos(self._lat0)])
+
+    def snap(self, lat, lon) -> np.ndarray:
+        """Index (0-based) of the nearest Halton point of each location."""
+        _, idx = self._tree.query(self._project(np.atleast_1d(lat), np.atleast_1d(lon)))
+        return np.asarray(idx, dtype=np.intp)
+
+
+@functools.cache
+def city_map() -> CityMap:
+    return CityMap()
+
+
+def depot_locations(depots: int) -> np.ndarray:
+    """(H, 2) latitude, longitude of the hubs of a depot set; hub 1 first."""
+    if depots not in DEPOT_COUNTS:
+        raise ValueError(f"depots must be one of {DEPOT_COUNTS}, not {depots}")
+    table = _tables()[2][str(depots)]
+    return np.column_stack([table["lat"], table["lon"]])
+
+
+def package_box(depots: int, conflict: Conflict) -> Box:
+    """The box packages are drawn from, as the paper's code chooses it."""
+    boxes = _tables()[3]
+    name = {
+        Conflict.NOMINAL: {5: "nominal", 6: "depots6", 10: "depots10"}[depots],
+        Conflict.LOW: "low",
+        Conflict.MID: "nominal",
+        Conflict.HIGH: "high",
+    }[Conflict(conflict)]
+    return Box(lat=tuple(boxes[name]["lat"]), lon=tuple(boxes[name]["lon"]))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Hubs placed on the city map; answers the two geometric questions of the model:
+    mean travel time hub -> location and whether a location lies in a hub's sensing region."""
+
+    hubs: np.ndarray  # (H, 2) lat, lon
+    sensing_radius_km: float = SENSING_RADIUS_KM
+
+    @property
+    def n_hubs(self) -> int:
+        return len(self.hubs)
+
+    @functools.cached_property
+    def _hub_points(self) -> np.ndarray:
+        return city_map().snap(self.hubs[:, 0], self.hubs[:, 1])
+
+    def distance_km(self, lat, lon) -> np.ndarray:
+        """(K, H) distance from each location to each hub."""
+        lat = np.atleast_1d(np.asarray(lat, float))[:, None]
+        lon = np.atleast_1d(np.asarray(lon, float))[:, None]
+        return haversine_km(self.hubs[None, :, 0], self.hubs[None, :, 1], lat, lon)
+
+    def mean_travel(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """(K, H) mean travel time in minutes from every hub to each location, and (K, H) whether each
+        location is in each hub's sensing region."""
+        cmap = city_map()
+        loc_points = cmap.snap(lat, lon)
+        hub_points = self._hub_points
+        mu = cmap.minutes[hub_points[None, :], loc_points[:, None]]
+        dist = self.distance_km(lat, lon)
+        same = hub_points[None, :] == loc_points[:, None]
+        mu = np.where(same, dist / FALLBACK_SPEED_KM_PER_S / 60.0, mu)
+        return mu, dist <= self.sensing_radius_km

@@ -1,0 +1,62 @@
+"""Common random numbers: every random quantity of an episode comes from its own stream of the seed.
+
+The package stream, the travel-time samples and the planning schedule are independent children of
+``SeedSequence(seed, spawn_key=(trial,))``. Travel samples are *counter-based*: the uniform behind a
+flight leg is a hash of (stream key, drone, task, leg), so two policies that send the same drone to the
+same package on the same seed draw the same travel time, whatever else they did before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_MASK = (1 << 64) - 1
+
+
+def _mix(z: int) -> int:
+    """SplitMix64's finaliser: a bijection of 64-bit integers with good avalanche."""
+    z = (z + 0x9E3779B97F4A7C15) & _MASK
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return z ^ (z >> 31)
+
+
+def counter_uniform(key: int, *counter: int) -> float:
+    """A uniform in (0, 1) that is a pure function of ``key`` and the counter."""
+    z = key
+    for c in counter:
+        z = _mix(z ^ (c & _MASK))
+    return ((z >> 11) + 0.5) * (1.0 / (1 << 53))
+
+
+def counter_uniform_array(key: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Vectorised ``counter_uniform(key, a, b)`` for integer arrays broadcast together."""
+    with np.errstate(over="ignore"):
+        z = np.full(np.broadcast(a, b).shape, np.uint64(key & _MASK), dtype=np.uint64)
+        for c in (np.asarray(a).astype(np.uint64), np.asarray(b).astype(np.uint64)):
+            z = z ^ c
+            z = z + np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            z = z ^ (z >> np.uint64(31))
+    return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / (1 << 53))
+
+
+@dataclass(frozen=True)
+class EpisodeStreams:
+    """The independent random streams of one trial."""
+
+    tasks: np.random.Generator
+    travel_key: int
+    schedule_key: int
+
+    @classmethod
+    def of(cls, seed: int, trial: int) -> EpisodeStreams:
+        tasks, travel, schedule = np.random.SeedSequence(seed, spawn_key=(trial,)).spawn(3)
+        return cls(
+            tasks=np.random.default_rng(tasks),
+            travel_key=int(travel.generate_state(1, np.uint64)[0]),
+            schedule_key=int(schedule.generate_state(1, np.uint64)[0]),
+        )

@@ -1,0 +1,47 @@
+"""Statistics over trials: the paper's metrics with their standard errors, and paired differences."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from world.world import EpisodeResult
+
+
+def mean_sem(values) -> tuple[float, float]:
+    a = np.asarray(values, dtype=float)
+    if a.size == 0:
+        return math.nan, math.nan
+    sem = float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1 else 0.0
+    return float(a.mean()), sem
+
+
+def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
+    """The per-batch metrics (keys are the ``--json`` contract of ``mrta simulate``)."""
+    frac = [r.frac_late for r in results]
+    steps = np.concatenate([np.asarray(r.step_times, float) for r in results]) if results else np.zeros(0)
+    rounds = np.concatenate([np.asarray(r.rounds, float) for r in results]) if results else np.zeros(0)
+    frac_mean, frac_sem = mean_sem(frac)
+    return {
+        "frac_late_mean": frac_mean,
+        "frac_late_sem": frac_sem,
+        "tasks_mean": float(np.mean([r.packages for r in results])),
+        "delivered_mean": float(np.mean([r.delivered for r in results])),
+        "wasted_trips_mean": float(np.mean([r.wasted_trips for r in results])),
+        "step_time_mean_s": float(steps.mean()) if steps.size else None,
+        "step_time_median_s": float(np.median(steps)) if steps.size else None,
+        "step_time_p95_s": float(np.percentile(steps, 95)) if steps.size else None,
+        "rounds_mean": float(rounds.mean()) if rounds.size else None,
+        "rounds_max": int(rounds.max()) if rounds.size else None,
+        "rejected_dispatches": int(sum(r.rejected for r in results)),
+        "frac_late": frac,
+    }
+
+
+def paired_difference(a: list[float], b: list[float]) -> dict[str, float]:
+    """Mean of a - b over common seeds, its standard error and a 95 % confidence interval."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    m, s = mean_sem(d)
+    return {"mean": m, "sem": s, "ci95_low": m - 1.96 * s, "ci95_high": m + 1.96 * s}

@@ -1,0 +1,40 @@
+"""Packages (tasks): their tuple (reveal time, window, location) and the online arrival stream."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from world.scenario import Box
+
+
+@dataclass(frozen=True, slots=True)
+class Task:
+    """A package: revealed at ``reveal``, to be delivered at (lat, lon) within [start, deadline]."""
+
+    id: int
+    reveal: int
+    start: float
+    deadline: float
+    lat: float
+    lon: float
+
+
+def generate_tasks(
+    rng: np.random.Generator, box: Box, *, initial: int, p_new: float, window: float, arrivals_until: int
+) -> list[Task]:
+    """``initial`` packages at t = 0, then at each step t < ``arrivals_until`` one more with
+    probability ``p_new``. A package revealed at t opens at t + U(w/2, w) and stays open U(w/2, w)."""
+    arrives = rng.random(arrivals_until) < p_new
+    reveal = np.concatenate([np.zeros(initial, dtype=int), np.flatnonzero(arrives)])
+    n = len(reveal)
+    start = reveal + rng.uniform(window / 2, window, n)
+    duration = rng.uniform(window / 2, window, n)
+    lat = rng.uniform(*box.lat, n)
+    lon = rng.uniform(*box.lon, n)
+    return [
+        Task(id=k, reveal=int(reveal[k]), start=float(start[k]), deadline=float(start[k] + duration[k]),
+             lat=float(lat[k]), lon=float(lon[k]))
+        for k in range(n)
+    ]

@@ -1,0 +1,199 @@
+"""The world: the clock, the drones' physics and the packages' fate (constraints (1)-(3)).
+
+Only drones idle at their hub can be dispatched. A drone dispatched at t toward package k leaves at t,
+arrives at t + tau^f (tau ~ Epan(mu_hk)); if it arrives before the window opens it waits. The first
+drone to arrive while the package is open (arrival <= deadline) claims and completes it; a later one
+finds it done (a wasted trip); one that arrives after the deadline completes nothing. Every drone flies
+back (an independent second sample) and is idle again at the first step at or after its return,
+never earlier than t + 1. A package is late when it was never completed in its window.
+
+Arrivals are resolved at the first step at or after their time, in the order of their times (ties by
+drone number); the episode's end resolves every arrival up to the horizon T.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from comms.messages import Arrival, ArrivalOutcome, TickReport
+from world.scenario import Scenario
+from world.streams import counter_uniform
+from world.tasks import Task
+from world.travel import Spread, sample_one
+
+OUTBOUND, RETURN = 0, 1
+
+
+def drone_hubs(drones: int, hubs: int) -> list[int]:
+    """Hub (1..H) of each drone (0..n-1): drones split evenly, in blocks, the first hubs taking one more."""
+    base, extra = divmod(drones, hubs)
+    out: list[int] = []
+    for h in range(1, hubs + 1):
+        out += [h] * (base + (1 if h <= extra else 0))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class PackageOutcome:
+    task: int
+    delivered: bool
+    drone: int  # who completed it, -1 if nobody
+    time: float  # completion time (nan if late)
+
+
+@dataclass
+class EpisodeResult:
+    packages: int
+    delivered: int
+    wasted_trips: int
+    too_late_arrivals: int
+    dispatches: int
+    rejected: int
+    outcomes: tuple[PackageOutcome, ...]
+    step_times: list[float] = field(default_factory=list)
+    rounds: list[int] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    @property
+    def late(self) -> int:
+        return self.packages - self.delivered
+
+    @property
+    def frac_late(self) -> float:
+        return self.late / self.packages if self.packages else 0.0
+
+
+class World:
+    """Pure state machine of one episode; the transports call :meth:`begin_tick` and :meth:`dispatch`."""
+
+    def __init__(self, scenario: Scenario, tasks: list[Task], n_drones: int, travel_key: int,
+                 spread: Spread = Spread.STD) -> None:
+        self.scenario = scenario
+        self.tasks = tasks
+        self.hub_of = drone_hubs(n_drones, scenario.n_hubs)
+        self._travel_key = travel_key
+        self._factor = spread.half_width_factor()
+        lat = np.array([k.lat for k in tasks])
+        lon = np.array([k.lon for k in tasks])
+        mu, visible = scenario.mean_travel(lat, lon) if tasks else (np.zeros((0, scenario.n_hubs)),) * 2
+        self._mu = mu.tolist()
+        self.visible = visible.astype(bool)
+        self._by_reveal: dict[int, list[Task]] = {}
+        for k in tasks:
+            self._by_reveal.setdefault(k.reveal, []).append(k)
+        self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
+        self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
+        self._completed: dict[int, tuple[int, float]] = {}
+        self._revealed_upto = -1
+        self._open = 0
+        self.wasted_trips = self.too_late_arrivals = self.dispatches = self.rejected = 0
+        self.t = -1
+
+    @property
+    def n_hubs(self) -> int:
+        return self.scenario.n_hubs
+
+    def idle_drones(self, t: int) -> list[int]:
+        return [d for d, s in enumerate(self._idle_from) if s <= t]
+
+    def active_packages(self, t: int) -> int:
+        """Packages revealed by t whose window has not closed and that nobody completed."""
+        return sum(1 for k in self.tasks if k.reveal <= t and k.deadline >= t and k.id not in self._completed)
+
+    def _resolve_until(self, time: float) -> list[Arrival]:
+        arrivals = []
+        while self._events and self._events[0][0] <= time:
+            when, drone, task_id = heapq.heappop(self._events)
+            task = self.tasks[task_id]
+            if task_id in self._completed:
+                outcome = ArrivalOutcome.FOUND_DONE
+                self.wasted_trips += 1
+            elif when > task.deadline:
+                outcome = ArrivalOutcome.TOO_LATE
+                self.too_late_arrivals += 1
+            else:
+                outcome = ArrivalOutcome.DELIVERED
+                self._completed[task_id] = (drone, max(when, task.start))
+            arrivals.append(Arrival(drone=drone, task=task_id, time=when, outcome=outcome))
+        return arrivals
+
+    def begin_tick(self, t: int) -> list[TickReport]:
+        """Advance the clock to t; one report per hub (hubs 1..H in order)."""
+        if t != self.t + 1:
+            raise ValueError(f"tick {t} after tick {self.t}")
+        self.t = t
+        arrivals = self._resolve_until(t)
+        new = self._by_reveal.get(t, ())
+        per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(self.n_hubs)]
+        for a in arrivals:
+            per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
+        per_hub_idle: list[list[int]] = [[] for _ in range(self.n_hubs)]
+        for d, s in enumerate(self._idle_from):
+            if s <= t:
+                per_hub_idle[self.hub_of[d] - 1].append(d)
+        return [
+            TickReport(
+                t=t, hub=h + 1,
+                new_tasks=tuple(k for k in new if self.visible[k.id, h]),
+                arrivals=tuple(per_hub_arrivals[h]),
+                idle=tuple(per_hub_idle[h]),
+            )
+            for h in range(self.n_hubs)
+        ]
+
+    def check_dispatch(self, hub: int, drone: int, task: int, t: int) -> str | None:
+        """Why a dispatch is not allowed, or None (the action set A_i(t) = K_it | {idle})."""
+        if not 0 <= drone < len(self.hub_of) or self.hub_of[drone] != hub:
+            return f"drone {drone} is not hub {hub}'s"
+        if self._idle_from[drone] > t:
+            return f"drone {drone} is not idle at its hub"
+        if not 0 <= task < len(self.tasks) or self.tasks[task].reveal > t:
+            return f"package {task} is not revealed"
+        if not self.visible[task, hub - 1]:
+            return f"package {task} is outside hub {hub}'s sensing region"
+        if not math.isfinite(self._mu[task][hub - 1]):
+            return f"package {task} is unreachable from hub {hub}"
+        return None
+
+    def dispatch(self, t: int, hub: int, choices: tuple[tuple[int, int], ...]) -> list[str]:
+        """Send hub's drones; returns the reasons of the dispatches refused (nothing applied for them)."""
+        refused = []
+        for drone, task_id in choices:
+            why = self.check_dispatch(hub, drone, task_id, t)
+            if why is not None:
+                refused.append(why)
+                self.rejected += 1
+                continue
+            task = self.tasks[task_id]
+            mu = self._mu[task_id][hub - 1]
+            out = sample_one(counter_uniform(self._travel_key, drone, task_id, OUTBOUND), mu, self._factor)
+            back = sample_one(counter_uniform(self._travel_key, drone, task_id, RETURN), mu, self._factor)
+            heapq.heappush(self._events, (t + out, drone, task_id))
+            returns = t + max(out, task.start - t) + back
+            self._idle_from[drone] = max(t + 1, math.ceil(returns))
+            self.dispatches += 1
+        return refused
+
+    def finish(self, horizon: int) -> EpisodeResult:
+        """Resolve every arrival up to the horizon and account for every package."""
+        self._resolve_until(float(horizon))
+        outcomes = []
+        for k in self.tasks:
+            if k.id in self._completed and self._completed[k.id][1] <= horizon:
+                drone, when = self._completed[k.id]
+                outcomes.append(PackageOutcome(task=k.id, delivered=True, drone=drone, time=when))
+            else:
+                outcomes.append(PackageOutcome(task=k.id, delivered=False, drone=-1, time=math.nan))
+        return EpisodeResult(
+            packages=len(self.tasks),
+            delivered=sum(o.delivered for o in outcomes),
+            wasted_trips=self.wasted_trips,
+            too_late_arrivals=self.too_late_arrivals,
+            dispatches=self.dispatches,
+            rejected=self.rejected,
+            outcomes=tuple(outcomes),
+        )
