@@ -59,8 +59,7 @@ class CentralPlanner:
             choice = new
             if not changed:
                 break
-        for task in choice.values():
-            self._book.mark_attempted(task)
+        self._book.mark_attempted(choice.values())
         per_hub: dict[int, list[tuple[int, int]]] = {h: [] for h in idle}
         for d, task in sorted(choice.items()):
             per_hub[self._hub_of[d]].append((d, task))

@@ -61,17 +61,12 @@ class Hub:
     def on_commit(self, commit: Commit) -> tuple[tuple[int, int], ...]:
         """The tick's decisions become past actions: their packages leave K' for good."""
         mine = tuple(sorted(self._choice.items()))
-        for _, task in mine:
-            self._book.mark_attempted(task)
-        for choices in self._proposals.values():
-            for _, task in choices:
-                self._book.mark_attempted(task)
+        self._book.mark_attempted(
+            [task for _, task in mine] + [task for choices in self._proposals.values() for _, task in choices]
+        )
         return mine
 
-    def _view(self, t: int, r: int, drones: list[int]) -> HubView:
-        cols = self._cols
-        if cols is None:
-            cols = self._cols = self._book.columns(t)
+    def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
         k = len(cols.tasks)
         claim_best = np.zeros(k)
         claim_fail = np.ones(k)
@@ -92,13 +87,12 @@ class Hub:
                 pending_drones = np.array([d for d, _ in rows])
                 hubs = np.array([h - 1 for _, h in rows])
                 pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
-        own = cols.p[:, self.hub - 1]
         return HubView(
             t=t,
             drones=np.array(drones),
             tasks=cols.tasks,
             deadlines=cols.deadlines,
-            p=np.broadcast_to(own, (len(drones), k)),
+            p=np.repeat(cols.p[None, :, self.hub - 1], len(drones), axis=0),
             current=np.array([cols.index.get(self._choice.get(d, -1), IDLE) for d in drones], dtype=int),
             claim_best=claim_best,
             claim_fail=claim_fail,
@@ -110,8 +104,13 @@ class Hub:
         """This hub's turn in round r: its idle drones respond; returns the proposal to publish."""
         if not self._idle:
             return Proposal(t=t, round=r, hub=self.hub, choices=(), changed=False)
+        cols = self._cols
+        if cols is None:
+            cols = self._cols = self._book.columns(t)
+        if not len(cols.tasks):
+            return Proposal(t=t, round=r, hub=self.hub, choices=(), changed=False)
         drones = self._schedule.drone_order(t, r, self._idle)
-        view = self._view(t, r, drones)
+        view = self._view(t, r, drones, cols)
         x = self.policy.respond(view)
         new = {d: int(view.tasks[c]) for d, c in zip(drones, x) if c != IDLE}
         changed = new != self._choice

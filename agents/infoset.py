@@ -15,7 +15,7 @@ import numpy as np
 
 from world.scenario import Scenario
 from world.tasks import Task
-from world.travel import Spread, cdf
+from world.travel import Spread, inverse_half_width, prepared_cdf
 
 
 @dataclass(frozen=True)
@@ -30,43 +30,52 @@ class Columns:
 
 
 class TaskBook:
+    """Known, unattempted packages as rows of arrays (kept sorted by package number)."""
+
     def __init__(self, scenario: Scenario, spread: Spread) -> None:
         self._scenario = scenario
         self._spread = spread
-        self._deadline: dict[int, float] = {}
-        self._mu: dict[int, np.ndarray] = {}
-        self._in_range: dict[int, np.ndarray] = {}
+        h = scenario.n_hubs
+        self._ids = np.zeros(0, dtype=int)
+        self._deadline = np.zeros(0)
+        self._mu = np.zeros((0, h))
+        self._inv = np.zeros((0, h))
+        self._in_range = np.zeros((0, h), dtype=bool)
         self.attempted: set[int] = set()
 
     def add(self, tasks: tuple[Task, ...] | list[Task]) -> None:
-        fresh = [k for k in tasks if k.id not in self._deadline and k.id not in self.attempted]
+        if not tasks:
+            return
+        known = set(self._ids.tolist())
+        fresh = [k for k in tasks if k.id not in known and k.id not in self.attempted]
         if not fresh:
             return
-        mu, in_range = self._scenario.mean_travel([k.lat for k in fresh], [k.lon for k in fresh])
-        for row, k in enumerate(fresh):
-            self._deadline[k.id] = k.deadline
-            self._mu[k.id] = mu[row]
-            self._in_range[k.id] = in_range[row]
+        mu, in_range = self._scenario.mean_travel([k.lat for k in fresh], [k.lon for k in fresh],
+                                                   [k.cell for k in fresh])
+        ids = np.concatenate([self._ids, [k.id for k in fresh]])
+        order = np.argsort(ids, kind="stable")
+        self._ids = ids[order]
+        self._deadline = np.concatenate([self._deadline, [k.deadline for k in fresh]])[order]
+        self._mu = np.concatenate([self._mu, mu])[order]
+        self._inv = np.concatenate([self._inv, inverse_half_width(mu, self._spread)])[order]
+        self._in_range = np.concatenate([self._in_range, in_range])[order]
 
-    def mark_attempted(self, task: int) -> None:
-        self.attempted.add(task)
-        self._forget(task)
+    def mark_attempted(self, tasks) -> None:
+        tasks = set(tasks)
+        self.attempted |= tasks
+        ids = self._ids.tolist()
+        if tasks.intersection(ids):
+            self._keep(np.array([k not in tasks for k in ids], dtype=bool))
 
-    def _forget(self, task: int) -> None:
-        self._deadline.pop(task, None)
-        self._mu.pop(task, None)
-        self._in_range.pop(task, None)
+    def _keep(self, mask: np.ndarray) -> None:
+        self._ids, self._deadline = self._ids[mask], self._deadline[mask]
+        self._mu, self._inv, self._in_range = self._mu[mask], self._inv[mask], self._in_range[mask]
 
     def columns(self, t: int) -> Columns:
-        for k in [k for k, d in self._deadline.items() if d < t]:
-            self._forget(k)
-        ids = sorted(self._deadline)
-        n_hubs = self._scenario.n_hubs
-        if not ids:
-            empty = np.zeros((0, n_hubs))
-            return Columns(np.zeros(0, int), np.zeros(0), empty, empty.astype(bool), {})
-        deadlines = np.array([self._deadline[k] for k in ids])
-        mu = np.array([self._mu[k] for k in ids])
-        p = cdf(deadlines[:, None] - t, mu, self._spread)
-        in_range = np.array([self._in_range[k] for k in ids])
-        return Columns(np.array(ids), deadlines, p, in_range, {k: c for c, k in enumerate(ids)})
+        if len(self._ids) and self._deadline.min() < t:
+            self._keep(self._deadline >= t)
+        if not len(self._ids):
+            return Columns(self._ids, self._deadline, self._mu, self._in_range, {})
+        deadlines = self._deadline
+        p = prepared_cdf(deadlines[:, None] - t, self._mu, self._inv)
+        return Columns(self._ids, deadlines, p, self._in_range, {k: c for c, k in enumerate(self._ids.tolist())})

@@ -113,7 +113,7 @@ def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
         commit = Commit(t=t, rounds=rounds)
         for hub in hubs.values():
             hub.on_commit(commit)
-        if world.active_packages(t):
+        if world.has_active_packages(t):
             step_times.append(planning)
             if any(r.idle for r in reports):
                 rounds_used.append(rounds)

@@ -20,7 +20,7 @@ import functools
 
 import networkx as nx
 
-from world.streams import counter_uniform
+from world.streams import counter_uniform, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
 
@@ -34,7 +34,7 @@ class TurnSchedule:
     @functools.lru_cache(maxsize=64)
     def phases(self, t: int, r: int) -> tuple[tuple[int, ...], ...]:
         """The hubs' turns in round r of tick t, grouped into phases that may run at once."""
-        order = sorted(self._hubs, key=lambda h: counter_uniform(self._key, _HUB_ORDER, t, r, h))
+        order = sorted(self._hubs, key=lambda h: counter_uniform(self._key, pack(_HUB_ORDER, r, h, t)))
         phases: list[list[int]] = []
         for h in order:
             current = phases[-1] if phases else None
@@ -51,4 +51,4 @@ class TurnSchedule:
 
     def drone_order(self, t: int, r: int, drones) -> list[int]:
         """The order in which a hub's idle drones respond in round r of tick t."""
-        return sorted(drones, key=lambda d: counter_uniform(self._key, _DRONE_ORDER, t, r, d))
+        return sorted(drones, key=lambda d: counter_uniform(self._key, pack(_DRONE_ORDER, r, d, t)))

@@ -37,10 +37,10 @@ class SimulationConfig(BaseModel):
     graph: str = Field("complete", description="complete | star | ring | empty | gammaK | edge-list file")
     undirected: bool = False
     depots: Literal[5, 6, 10] = 5
-    drones: int = Field(15, ge=1)
+    drones: int = Field(15, ge=1, le=100_000)
     p_new: float = Field(0.5, ge=0.0, le=1.0, allow_inf_nan=False)
     window: float = Field(30.0, gt=0.0, allow_inf_nan=False, description="nominal window w, minutes")
-    horizon: int = Field(200, ge=1, description="steps T of one minute")
+    horizon: int = Field(200, ge=1, le=1_000_000, description="steps T of one minute")
     arrivals_until: int = Field(100, ge=0, description="new packages arrive only while t < this")
     conflict: Conflict = Conflict.NOMINAL
     init: int | None = Field(None, ge=0, description="initial packages; default ceil(1.5 n)")
@@ -48,7 +48,7 @@ class SimulationConfig(BaseModel):
     spread: Spread = Field(Spread.STD, description="how mu/3 is read, for the world's travel times")
     planner_spread: Spread | None = Field(None, description="the policies' reading; default: the world's")
     welfare: Welfare = Field("max", description="IBR local welfare: max over drones, or at-least-one")
-    max_rounds: int = Field(500, ge=1, description="IBR's round limit")
+    max_rounds: int = Field(500, ge=1, le=4095, description="IBR's round limit")
     seed: int = Field(0, ge=0)
     trials: int = Field(1, ge=1)
 

@@ -142,11 +142,12 @@ class Scenario:
         lon = np.atleast_1d(np.asarray(lon, float))[:, None]
         return haversine_km(self.hubs[None, :, 0], self.hubs[None, :, 1], lat, lon)
 
-    def mean_travel(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+    def mean_travel(self, lat, lon, cells=None) -> tuple[np.ndarray, np.ndarray]:
         """(K, H) mean travel time in minutes from every hub to each location, and (K, H) whether each
-        location is in each hub's sensing region."""
+        location is in each hub's sensing region. ``cells``: the locations' nearest Halton points, if
+        already known."""
         cmap = city_map()
-        loc_points = cmap.snap(lat, lon)
+        loc_points = cmap.snap(lat, lon) if cells is None else np.asarray(cells, dtype=np.intp)
         hub_points = self._hub_points
         mu = cmap.minutes[hub_points[None, :], loc_points[:, None]]
         dist = self.distance_km(lat, lon)

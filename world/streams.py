@@ -23,11 +23,16 @@ def _mix(z: int) -> int:
     return z ^ (z >> 31)
 
 
-def counter_uniform(key: int, *counter: int) -> float:
-    """A uniform in (0, 1) that is a pure function of ``key`` and the counter."""
-    z = key
-    for c in counter:
-        z = _mix(z ^ (c & _MASK))
+def pack(a: int, b: int, c: int, d: int) -> int:
+    """Four counters in one 64-bit word: a < 2^8, b < 2^12, c < 2^20, d < 2^24 (checked)."""
+    if not (0 <= a < 1 << 8 and 0 <= b < 1 << 12 and 0 <= c < 1 << 20 and 0 <= d < 1 << 24):
+        raise ValueError(f"counter ({a}, {b}, {c}, {d}) out of range")
+    return a << 56 | b << 44 | c << 24 | d
+
+
+def counter_uniform(key: int, word: int) -> float:
+    """A uniform in (0, 1) that is a pure function of ``key`` and a 64-bit counter word."""
+    z = _mix(_mix(key ^ word))
     return ((z >> 11) + 0.5) * (1.0 / (1 << 53))
 
 

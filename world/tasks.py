@@ -6,12 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.scenario import Box
+from world.scenario import Box, city_map
 
 
 @dataclass(frozen=True, slots=True)
 class Task:
-    """A package: revealed at ``reveal``, to be delivered at (lat, lon) within [start, deadline]."""
+    """A package: revealed at ``reveal``, to be delivered at (lat, lon) within [start, deadline].
+    ``cell`` is the location's nearest Halton point (where the travel-time matrix is read)."""
 
     id: int
     reveal: int
@@ -19,6 +20,7 @@ class Task:
     deadline: float
     lat: float
     lon: float
+    cell: int
 
 
 def generate_tasks(
@@ -33,8 +35,9 @@ def generate_tasks(
     duration = rng.uniform(window / 2, window, n)
     lat = rng.uniform(*box.lat, n)
     lon = rng.uniform(*box.lon, n)
+    cell = city_map().snap(lat, lon) if n else np.zeros(0, int)
     return [
         Task(id=k, reveal=int(reveal[k]), start=float(start[k]), deadline=float(start[k] + duration[k]),
-             lat=float(lat[k]), lon=float(lon[k]))
+             lat=float(lat[k]), lon=float(lon[k]), cell=int(cell[k]))
         for k in range(n)
     ]

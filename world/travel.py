@@ -47,17 +47,27 @@ def standard_quantile(u: np.ndarray | float) -> np.ndarray:
     return 2.0 * np.sin(np.arcsin(2.0 * np.asarray(u, dtype=float) - 1.0) / 3.0)
 
 
-def cdf(x: np.ndarray | float, mu: np.ndarray | float, spread: Spread = Spread.STD) -> np.ndarray:
-    """P[tau <= x] for tau ~ Epan(mu, mu / 3) read as ``spread``; 0 where mu is inf."""
-    x = np.asarray(x, dtype=float)
+def inverse_half_width(mu: np.ndarray | float, spread: Spread = Spread.STD) -> np.ndarray:
+    """1 / half-width, prepared so that :func:`prepared_cdf` needs no special cases: a zero-width
+    distribution (mu = 0) becomes a very steep step at 0, and an unreachable one (mu = inf) gets
+    z = -inf, so probability 0."""
     mu = np.asarray(mu, dtype=float)
     half_width = mu * spread.half_width_factor()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = (x - mu) / half_width
-    # A zero-width distribution (mu = 0) is a step at 0; an unreachable one (mu = inf) never arrives.
-    z = np.where(half_width > 0, z, np.where(x >= mu, 1.0, -1.0))
-    z = np.where(np.isfinite(mu), z, -1.0)
-    return standard_cdf(z)
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / half_width
+    return np.where(np.isfinite(mu), np.minimum(inv, 1e300), 1.0)
+
+
+def prepared_cdf(x: np.ndarray, mu: np.ndarray, inv_half_width: np.ndarray) -> np.ndarray:
+    """:func:`cdf` with the division done once (the planners' hot path)."""
+    z = np.clip((x - mu) * inv_half_width, -1.0, 1.0)
+    return 0.5 + z * (0.75 - 0.25 * z * z)
+
+
+def cdf(x: np.ndarray | float, mu: np.ndarray | float, spread: Spread = Spread.STD) -> np.ndarray:
+    """P[tau <= x] for tau ~ Epan(mu, mu / 3) read as ``spread``; 0 where mu is inf."""
+    mu = np.asarray(mu, dtype=float)
+    return prepared_cdf(np.asarray(x, dtype=float), mu, inverse_half_width(mu, spread))
 
 
 def quantile(u: np.ndarray | float, mu: np.ndarray | float, spread: Spread = Spread.STD) -> np.ndarray:

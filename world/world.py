@@ -21,7 +21,7 @@ import numpy as np
 
 from comms.messages import Arrival, ArrivalOutcome, TickReport
 from world.scenario import Scenario
-from world.streams import counter_uniform
+from world.streams import counter_uniform, pack
 from world.tasks import Task
 from world.travel import Spread, sample_one
 
@@ -79,7 +79,7 @@ class World:
         self._factor = spread.half_width_factor()
         lat = np.array([k.lat for k in tasks])
         lon = np.array([k.lon for k in tasks])
-        mu, visible = scenario.mean_travel(lat, lon) if tasks else (np.zeros((0, scenario.n_hubs)),) * 2
+        mu, visible = scenario.mean_travel(lat, lon, [k.cell for k in tasks]) if tasks else (np.zeros((0, scenario.n_hubs)),) * 2
         self._mu = mu.tolist()
         self.visible = visible.astype(bool)
         self._by_reveal: dict[int, list[Task]] = {}
@@ -88,8 +88,7 @@ class World:
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
         self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
         self._completed: dict[int, tuple[int, float]] = {}
-        self._revealed_upto = -1
-        self._open = 0
+        self._open: list[tuple[float, int]] = []  # (deadline, package) of revealed packages
         self.wasted_trips = self.too_late_arrivals = self.dispatches = self.rejected = 0
         self.t = -1
 
@@ -100,9 +99,12 @@ class World:
     def idle_drones(self, t: int) -> list[int]:
         return [d for d, s in enumerate(self._idle_from) if s <= t]
 
-    def active_packages(self, t: int) -> int:
-        """Packages revealed by t whose window has not closed and that nobody completed."""
-        return sum(1 for k in self.tasks if k.reveal <= t and k.deadline >= t and k.id not in self._completed)
+    def has_active_packages(self, t: int) -> bool:
+        """Whether some package revealed by t is still open and not completed (a planning step)."""
+        open_ = self._open
+        while open_ and (open_[0][0] < t or open_[0][1] in self._completed):
+            heapq.heappop(open_)
+        return bool(open_)
 
     def _resolve_until(self, time: float) -> list[Arrival]:
         arrivals = []
@@ -128,6 +130,8 @@ class World:
         self.t = t
         arrivals = self._resolve_until(t)
         new = self._by_reveal.get(t, ())
+        for k in new:
+            heapq.heappush(self._open, (k.deadline, k.id))
         per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(self.n_hubs)]
         for a in arrivals:
             per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
@@ -170,8 +174,8 @@ class World:
                 continue
             task = self.tasks[task_id]
             mu = self._mu[task_id][hub - 1]
-            out = sample_one(counter_uniform(self._travel_key, drone, task_id, OUTBOUND), mu, self._factor)
-            back = sample_one(counter_uniform(self._travel_key, drone, task_id, RETURN), mu, self._factor)
+            out = sample_one(counter_uniform(self._travel_key, pack(OUTBOUND, 0, drone, task_id)), mu, self._factor)
+            back = sample_one(counter_uniform(self._travel_key, pack(RETURN, 0, drone, task_id)), mu, self._factor)
             heapq.heappush(self._events, (t + out, drone, task_id))
             returns = t + max(out, task.start - t) + back
             self._idle_from[drone] = max(t + 1, math.ceil(returns))

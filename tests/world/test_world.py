@@ -6,7 +6,7 @@ import pytest
 from comms.local import Episode, run_episode
 from comms.messages import ArrivalOutcome
 from world.config import load
-from world.scenario import Scenario, depot_locations
+from world.scenario import Scenario, city_map, depot_locations
 from world.tasks import Task
 from world.world import World, drone_hubs
 
@@ -61,7 +61,7 @@ def test_conservation_and_no_double_booking(monkeypatch, policy, graph):
 def test_first_arrival_claims_and_later_ones_are_wasted():
     scenario = Scenario(depot_locations(5))
     lat, lon = (scenario.hubs[0] + scenario.hubs[1]) / 2  # between hubs 1 and 2, seen by both
-    task = Task(id=0, reveal=0, start=5.0, deadline=150.0, lat=float(lat), lon=float(lon))
+    task = Task(id=0, reveal=0, start=5.0, deadline=150.0, lat=float(lat), lon=float(lon), cell=int(city_map().snap(lat, lon)[0]))
     world = World(scenario, [task], 15, travel_key=7)
     world.begin_tick(0)
     assert world.dispatch(0, 1, ((0, 0),)) == [] and world.dispatch(0, 2, ((3, 0),)) == []
@@ -77,7 +77,7 @@ def test_first_arrival_claims_and_later_ones_are_wasted():
 def test_a_drone_arriving_after_the_window_delivers_nothing():
     scenario = Scenario(depot_locations(5))
     lat, lon = scenario.hubs[0] + 0.02
-    task = Task(id=0, reveal=0, start=0.5, deadline=0.6, lat=float(lat), lon=float(lon))
+    task = Task(id=0, reveal=0, start=0.5, deadline=0.6, lat=float(lat), lon=float(lon), cell=int(city_map().snap(lat, lon)[0]))
     world = World(scenario, [task], 5, travel_key=1)
     world.begin_tick(0)
     world.dispatch(0, 1, ((0, 0),))
