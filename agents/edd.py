@@ -15,6 +15,7 @@ from agents.policy import IDLE, HubView
 class EDD:
     max_rounds: int = 1
     name: str = "edd"
+    plans_for_peers: bool = False
 
     def respond(self, view: HubView) -> np.ndarray:
         free = ~view.claimed

@@ -19,6 +19,10 @@ from world.travel import Spread
 _NO_DRONES = np.zeros(0, dtype=int)
 
 
+def _no_rows(k: int) -> np.ndarray:
+    return np.zeros((0, k))
+
+
 class Hub:
     def __init__(self, hub: int, scenario: Scenario, graph: nx.DiGraph, policy: Policy,
                  schedule: TurnSchedule, spread: Spread) -> None:
@@ -75,10 +79,11 @@ class Hub:
                 c = cols.index.get(task)
                 if c is not None:
                     p = cols.p[c, peer - 1]
-                    claim_best[c] = max(claim_best[c], p)
+                    if p > claim_best[c]:
+                        claim_best[c] = p
                     claim_fail[c] *= 1.0 - p
-        pending_drones, pending = _NO_DRONES, np.zeros((0, k))
-        if r == 1:
+        pending_drones, pending = _NO_DRONES, _no_rows(k)
+        if r == 1 and self.policy.plans_for_peers:
             order = self._schedule.hub_order(t, 1)
             later = [h for h in order[order.index(self.hub) + 1:] if h in self.observed]
             peer_idle = self._peer_idle.get(t, {})
@@ -87,13 +92,14 @@ class Hub:
                 pending_drones = np.array([d for d, _ in rows])
                 hubs = np.array([h - 1 for _, h in rows])
                 pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
+        index = cols.index
         return HubView(
             t=t,
             drones=np.array(drones),
             tasks=cols.tasks,
             deadlines=cols.deadlines,
             p=np.repeat(cols.p[None, :, self.hub - 1], len(drones), axis=0),
-            current=np.array([cols.index.get(self._choice.get(d, -1), IDLE) for d in drones], dtype=int),
+            current=np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones]),
             claim_best=claim_best,
             claim_fail=claim_fail,
             pending_drones=pending_drones,

@@ -35,6 +35,7 @@ def tie_break(drones: np.ndarray, tasks: np.ndarray) -> np.ndarray:
 class Hungarian:
     max_rounds: int = 1
     name: str = "hungarian"
+    plans_for_peers: bool = True
 
     def respond(self, view: HubView) -> np.ndarray:
         n = len(view.current)

@@ -21,25 +21,27 @@ import numpy as np
 from agents.policy import IDLE, HubView
 
 
-def marginal_gains(view: HubView, x: np.ndarray, i: int, welfare: str) -> np.ndarray:
+def marginal_gains(view: HubView, x, i: int, welfare: str) -> np.ndarray:
     """U_i(k) for every available package k, given the other drones' choices ``x``."""
-    others = [(j, k) for j, k in enumerate(x) if k != IDLE and j != i]
+    p = view.p
     if welfare == "max":
         best = view.claim_best.copy()
-        for j, k in others:
-            if view.p[j, k] > best[k]:
-                best[k] = view.p[j, k]
-        return np.maximum(view.p[i] - best, 0.0)
+        for j, k in enumerate(x):
+            if k != IDLE and j != i and p[j, k] > best[k]:
+                best[k] = p[j, k]
+        return np.maximum(p[i] - best, 0.0)
     fail = view.claim_fail.copy()
-    for j, k in others:
-        fail[k] *= 1.0 - view.p[j, k]
-    return view.p[i] * fail
+    for j, k in enumerate(x):
+        if k != IDLE and j != i:
+            fail[k] *= 1.0 - p[j, k]
+    return p[i] * fail
 
 
 def best_response(gains: np.ndarray) -> int:
+    """Algorithm 1's scan: idle unless some package gives a strictly positive gain; the first best."""
     if gains.size == 0:
         return IDLE
-    k = int(np.argmax(gains))
+    k = int(gains.argmax())
     return k if gains[k] > 0.0 else IDLE
 
 
@@ -48,9 +50,10 @@ class IBR:
     welfare: str = "max"
     max_rounds: int = 500
     name: str = "ibr"
+    plans_for_peers: bool = False
 
     def respond(self, view: HubView) -> np.ndarray:
-        x = view.current.copy()
+        x = view.current.tolist()
         for i in range(len(x)):
             x[i] = best_response(marginal_gains(view, x, i, self.welfare))
-        return x
+        return np.array(x, dtype=int)

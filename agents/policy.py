@@ -6,13 +6,14 @@ calls and draws no random numbers: the order in which drones respond is the turn
 (:mod:`comms.protocol`), so a policy is deterministic given its view.
 
 ``max_rounds`` is the number of rounds of turns the policy takes per tick: IBR iterates until no
-proposal changes; one-shot policies (EDD, Hungarian) take a single round.
+proposal changes; one-shot policies (EDD, Hungarian) take a single round. ``plans_for_peers`` says
+whether the policy weighs the idle drones of observed hubs that have not proposed yet (``pending``);
+for the others that part of the view is left empty.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -20,8 +21,7 @@ IDLE = -1
 """A choice index meaning: stay idle at the hub."""
 
 
-@dataclass(frozen=True)
-class HubView:
+class HubView(NamedTuple):
     """What a hub knows when its turn comes, over the available packages K'_it (eq. (6)).
 
     Rows of ``p`` and ``current`` are the hub's idle drones *in the order in which they respond*;
@@ -49,6 +49,7 @@ class HubView:
 class Policy(Protocol):
     name: str
     max_rounds: int
+    plans_for_peers: bool
 
     def respond(self, view: HubView) -> np.ndarray:
         """The (n,) choices of the hub's idle drones: column indices into ``view.tasks`` or IDLE."""

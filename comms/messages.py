@@ -13,12 +13,13 @@ serialises them. A tick t runs:
 4. world -> every hub: :class:`Commit` (the last proposals are the tick's dispatches).
 
 Hubs never forward packages: a hub knows only what it senses, and the decisions of those it observes.
+Messages are named tuples: immutable, and cheap to make on the planning hot path.
 """
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from world.tasks import Task
 
@@ -29,16 +30,14 @@ class ArrivalOutcome(str, enum.Enum):
     TOO_LATE = "too-late"  # arrived after the window closed
 
 
-@dataclass(frozen=True, slots=True)
-class Arrival:
+class Arrival(NamedTuple):
     drone: int
     task: int
     time: float
     outcome: ArrivalOutcome
 
 
-@dataclass(frozen=True, slots=True)
-class TickReport:
+class TickReport(NamedTuple):
     t: int
     hub: int
     new_tasks: tuple[Task, ...]
@@ -46,15 +45,13 @@ class TickReport:
     idle: tuple[int, ...]
 
 
-@dataclass(frozen=True, slots=True)
-class HubStatus:
+class HubStatus(NamedTuple):
     t: int
     hub: int
     idle: tuple[int, ...]
 
 
-@dataclass(frozen=True, slots=True)
-class Proposal:
+class Proposal(NamedTuple):
     t: int
     round: int
     hub: int
@@ -62,7 +59,6 @@ class Proposal:
     changed: bool
 
 
-@dataclass(frozen=True, slots=True)
-class Commit:
+class Commit(NamedTuple):
     t: int
     rounds: int

@@ -21,7 +21,7 @@ def _view(rng, n, k, claims=True):
 def _converge(policy, view, rounds=500):
     x = view.current
     for _ in range(rounds):
-        new = policy.respond(HubView(**{**view.__dict__, "current": x}))
+        new = policy.respond(view._replace(current=x))
         if np.array_equal(new, x):
             return x
         x = new
@@ -58,7 +58,7 @@ def test_ties_go_to_the_lowest_package_and_zero_gain_stays_idle():
                    claim_best=np.zeros(3), claim_fail=np.ones(3),
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, 3)))
     assert IBR().respond(view)[0] == 1
-    blocked = HubView(**{**view.__dict__, "claim_best": np.ones(3), "claim_fail": np.zeros(3)})
+    blocked = view._replace(claim_best=np.ones(3), claim_fail=np.zeros(3))
     assert IBR().respond(blocked)[0] == IDLE
 
 

@@ -1,0 +1,74 @@
+"""``mrta bench``: time per planning step and per trial, beside the paper's public code.
+
+A planning step is one tick's planning by all hubs together (every hub's turns in every round),
+timed around the hubs' work only, on ticks with active packages (the reference protocol). Trials run
+one after another in this process so that the timings do not compete for the cores.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from comms.local import run_episode
+from world.config import load
+
+CONFIGS = ((5, 15), (10, 100))
+
+# Measured with the paper's public code on a two-core machine (shared/docs/reference-notes.md):
+# (depots, drones, policy) -> (mean step s, median step s or None, wall per trial s or None)
+REFERENCE = {
+    (5, 15, "ibr"): (0.90e-3, 0.53e-3, 0.47),
+    (5, 15, "edd"): (0.48e-3, 0.02e-3, 0.40),
+    (5, 15, "hungarian"): (0.73e-3, 0.09e-3, 0.48),
+    (5, 15, "scoba"): (41.7e-3, 0.11e-3, 6.3),
+    (10, 100, "ibr"): (18.7e-3, None, None),
+    (10, 100, "edd"): (10.6e-3, None, None),
+}
+
+
+def measure(depots: int, drones: int, policy: str, trials: int) -> dict:
+    config = load(policy=policy, depots=depots, drones=drones)
+    run_episode(config, trials)  # warm caches and imports outside the timing
+    steps, walls = [], []
+    for trial in range(trials):
+        started = time.perf_counter()
+        result = run_episode(config, trial)
+        walls.append(time.perf_counter() - started)
+        steps.extend(result.step_times)
+    ref_mean, ref_median, ref_wall = REFERENCE.get((depots, drones, policy), (None, None, None))
+    row = {
+        "depots": depots, "drones": drones, "policy": policy, "trials": trials, "steps": len(steps),
+        "step_mean_s": float(np.mean(steps)), "step_median_s": float(np.median(steps)),
+        "wall_per_trial_s": float(np.mean(walls)),
+        "reference_step_mean_s": ref_mean, "reference_step_median_s": ref_median,
+        "reference_wall_per_trial_s": ref_wall,
+    }
+    row["speedup_step_mean"] = ref_mean / row["step_mean_s"] if ref_mean else None
+    row["speedup_wall_per_trial"] = ref_wall / row["wall_per_trial_s"] if ref_wall else None
+    return row
+
+
+def _fmt(seconds: float | None, unit: float = 1e-6, suffix: str = "us") -> str:
+    return "-" if seconds is None else f"{seconds / unit:.1f} {suffix}"
+
+
+def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = False,
+         configs=CONFIGS) -> int:
+    rows = [measure(d, n, p, trials) for d, n in configs for p in (policies or ["ibr", "edd", "hungarian"])]
+    if as_json:
+        print(json.dumps(rows))
+        return 0
+    print(f"time per planning step (all hubs of one tick) and per trial; {trials} trials each, one process")
+    print(f"{'config':<8}{'policy':<11}{'step mean':>11}{'median':>10}{'trial':>10}"
+          f"{'ref mean':>11}{'x':>7}{'ref trial':>11}{'x':>7}")
+    for r in rows:
+        x_step = "-" if r["speedup_step_mean"] is None else f"{r['speedup_step_mean']:.0f}"
+        x_wall = "-" if r["speedup_wall_per_trial"] is None else f"{r['speedup_wall_per_trial']:.0f}"
+        print(f"{r['depots']}/{r['drones']:<6}{r['policy']:<11}{_fmt(r['step_mean_s']):>11}"
+              f"{_fmt(r['step_median_s']):>10}{_fmt(r['wall_per_trial_s'], 1e-3, 'ms'):>10}"
+              f"{_fmt(r['reference_step_mean_s']):>11}{x_step:>7}"
+              f"{_fmt(r['reference_wall_per_trial_s'], 1e-3, 'ms'):>11}{x_wall:>7}")
+    return 0
