@@ -16,6 +16,7 @@ class EDD:
     max_rounds: int = 1
     name: str = "edd"
     plans_for_peers: bool = False
+    global_view: bool = False
 
     def respond(self, view: HubView) -> np.ndarray:
         free = ~view.claimed

@@ -36,6 +36,7 @@ class Hungarian:
     max_rounds: int = 1
     name: str = "hungarian"
     plans_for_peers: bool = True
+    global_view: bool = False
 
     def respond(self, view: HubView) -> np.ndarray:
         n = len(view.current)

@@ -51,6 +51,7 @@ class IBR:
     max_rounds: int = 500
     name: str = "ibr"
     plans_for_peers: bool = False
+    global_view: bool = False
 
     def respond(self, view: HubView) -> np.ndarray:
         x = view.current.tolist()

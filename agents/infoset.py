@@ -23,7 +23,9 @@ class Columns:
     """The available packages at one step, sorted by number."""
 
     tasks: np.ndarray  # (K,)
+    starts: np.ndarray  # (K,) window starts
     deadlines: np.ndarray  # (K,)
+    mu: np.ndarray  # (K, H) mean travel time from each hub, minutes (inf: unreachable)
     p: np.ndarray  # (K, H) success probability of a drone of each hub
     in_range: np.ndarray  # (K, H)
     index: dict[int, int]  # package number -> column
@@ -37,6 +39,7 @@ class TaskBook:
         self._spread = spread
         h = scenario.n_hubs
         self._ids = np.zeros(0, dtype=int)
+        self._start = np.zeros(0)
         self._deadline = np.zeros(0)
         self._mu = np.zeros((0, h))
         self._inv = np.zeros((0, h))
@@ -55,6 +58,7 @@ class TaskBook:
         ids = np.concatenate([self._ids, [k.id for k in fresh]])
         order = np.argsort(ids, kind="stable")
         self._ids = ids[order]
+        self._start = np.concatenate([self._start, [k.start for k in fresh]])[order]
         self._deadline = np.concatenate([self._deadline, [k.deadline for k in fresh]])[order]
         self._mu = np.concatenate([self._mu, mu])[order]
         self._inv = np.concatenate([self._inv, inverse_half_width(mu, self._spread)])[order]
@@ -68,14 +72,14 @@ class TaskBook:
             self._keep(np.array([k not in tasks for k in ids], dtype=bool))
 
     def _keep(self, mask: np.ndarray) -> None:
-        self._ids, self._deadline = self._ids[mask], self._deadline[mask]
+        self._ids, self._start, self._deadline = self._ids[mask], self._start[mask], self._deadline[mask]
         self._mu, self._inv, self._in_range = self._mu[mask], self._inv[mask], self._in_range[mask]
 
     def columns(self, t: int) -> Columns:
         if len(self._ids) and self._deadline.min() < t:
             self._keep(self._deadline >= t)
         if not len(self._ids):
-            return Columns(self._ids, self._deadline, self._mu, self._in_range, {})
-        deadlines = self._deadline
-        p = prepared_cdf(deadlines[:, None] - t, self._mu, self._inv)
-        return Columns(self._ids, deadlines, p, self._in_range, {k: c for c, k in enumerate(self._ids.tolist())})
+            return Columns(self._ids, self._start, self._deadline, self._mu, self._mu, self._in_range, {})
+        p = prepared_cdf(self._deadline[:, None] - t, self._mu, self._inv)
+        return Columns(self._ids, self._start, self._deadline, self._mu, p, self._in_range,
+                       {k: c for c, k in enumerate(self._ids.tolist())})

@@ -8,7 +8,9 @@ calls and draws no random numbers: the order in which drones respond is the turn
 ``max_rounds`` is the number of rounds of turns the policy takes per tick: IBR iterates until no
 proposal changes; one-shot policies (EDD, Hungarian) take a single round. ``plans_for_peers`` says
 whether the policy weighs the idle drones of observed hubs that have not proposed yet (``pending``);
-for the others that part of the view is left empty.
+for the others that part of the view is left empty. ``global_view`` marks a policy that must see every
+hub's packages and idle drones at once (SCoBA): it runs as one planner for the whole fleet, which is
+only defined under the complete graph.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ class HubView(NamedTuple):
     t: int
     drones: np.ndarray  # (n,) own idle drones, in response order
     tasks: np.ndarray  # (K,) package numbers
+    starts: np.ndarray  # (K,) window starts
     deadlines: np.ndarray  # (K,) window ends
+    travel: np.ndarray  # (n, K) mean travel time of each own idle drone to each package (inf: unreachable)
     p: np.ndarray  # (n, K) success probability p_ik(t) of each own idle drone
     current: np.ndarray  # (n,) current tentative choice (column index or IDLE)
     claim_best: np.ndarray  # (K,) max p over the observed hubs' drones currently choosing each package
@@ -50,6 +54,7 @@ class Policy(Protocol):
     name: str
     max_rounds: int
     plans_for_peers: bool
+    global_view: bool
 
     def respond(self, view: HubView) -> np.ndarray:
         """The (n,) choices of the hub's idle drones: column indices into ``view.tasks`` or IDLE."""

@@ -132,6 +132,11 @@ def observers(g: nx.DiGraph, hub: int) -> frozenset[int]:
     return frozenset(g.predecessors(hub))
 
 
+def is_complete(g: nx.DiGraph) -> bool:
+    n = g.number_of_nodes()
+    return g.number_of_edges() == n * (n - 1)
+
+
 def gamma(g: nx.DiGraph) -> int:
     """The information group number: distinct closed observed-sets."""
     return len({frozenset(g.successors(h)) | {h} for h in g.nodes})

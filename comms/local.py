@@ -8,6 +8,7 @@ in separate processes.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import time
@@ -19,6 +20,7 @@ import networkx as nx
 
 from agents.central import CentralPlanner
 from agents.hub import Hub
+from agents.policy import Policy
 from agents.registry import make_policy
 from comms.messages import Commit, HubStatus, Proposal
 from comms.protocol import TurnSchedule
@@ -69,18 +71,24 @@ class Episode:
         graph = config.comm_graph()
         return cls(config, scenario, world, graph, TurnSchedule(graph, streams.schedule_key))
 
+    @functools.cached_property
+    def policy(self) -> Policy:
+        return make_policy(self.config)
+
     def hubs(self) -> dict[int, Hub]:
-        policy = make_policy(self.config)
         return {
-            h: Hub(h, self.scenario, self.graph, policy, self.schedule, self.config.planner)
+            h: Hub(h, self.scenario, self.graph, self.policy, self.schedule, self.config.planner)
             for h in sorted(self.graph.nodes)
         }
 
 
 def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
-    """One trial, each hub planning for itself from what the bus lets it hear."""
+    """One trial, each hub planning for itself from what the bus lets it hear (a policy that needs a
+    global view, SCoBA, plans for the whole fleet as one planner instead)."""
     started = time.perf_counter()
     episode = Episode.build(config, trial)
+    if episode.policy.global_view:
+        return _run_planner(episode, started)
     world = episode.world
     hubs = episode.hubs()
     bus = Bus(episode.graph, hubs)
@@ -125,19 +133,32 @@ def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
 
 
 def run_centralized_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
-    """The same trial under the centralised planner (the reference for the decentralised hubs)."""
-    episode = Episode.build(config, trial)
+    """The same trial under one planner that senses what any hub senses and decides for every drone:
+    how global-view policies run, and the reference the decentralised hubs must reproduce."""
+    return _run_planner(Episode.build(config, trial), time.perf_counter())
+
+
+def _run_planner(episode: Episode, started: float) -> EpisodeResult:
+    config = episode.config
     world = episode.world
-    planner = CentralPlanner(episode.scenario, make_policy(config), episode.schedule, config.planner, world.hub_of)
-    rounds_used = []
+    planner = CentralPlanner(episode.scenario, episode.policy, episode.schedule, config.planner, world.hub_of)
+    step_times: list[float] = []
+    rounds_used: list[int] = []
     for t in range(config.horizon):
         reports = world.begin_tick(t)
+        start = time.perf_counter()
         dispatches, rounds = planner.plan(reports)
-        rounds_used.append(rounds)
+        planning = time.perf_counter() - start
         for h, choices in sorted(dispatches.items()):
             world.dispatch(t, h, choices)
+        if world.has_active_packages(t):
+            step_times.append(planning)
+            if any(r.idle for r in reports):
+                rounds_used.append(rounds)
     result = world.finish(config.horizon)
+    result.step_times = step_times
     result.rounds = rounds_used
+    result.wall_time = time.perf_counter() - started
     return result
 
 

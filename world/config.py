@@ -18,6 +18,7 @@ from world.scenario import DEPOT_COUNTS, SENSING_RADIUS_KM, Conflict
 from world.travel import Spread
 
 PolicyName = Literal["ibr", "edd", "hungarian", "scoba"]
+GLOBAL_VIEW_POLICIES = ("scoba",)
 Welfare = Literal["max", "at-least-one"]
 
 
@@ -72,7 +73,12 @@ class SimulationConfig(BaseModel):
 
     @model_validator(mode="after")
     def _graph_exists(self) -> SimulationConfig:
-        graphs.build(self.graph, self.depots, make_undirected=self.undirected)
+        g = graphs.build(self.graph, self.depots, make_undirected=self.undirected)
+        if self.policy in GLOBAL_VIEW_POLICIES and not graphs.is_complete(g):
+            raise graphs.GraphError(
+                f"{self.policy} runs only under the complete graph: its conflict resolution needs every hub's "
+                f"packages and decisions (the paper excludes it from sparser graphs); got --graph {self.graph}"
+            )
         return self
 
     @property

@@ -66,8 +66,8 @@ def test_deterministic_per_seed(policy):
 def _random_view(rng, n, k):
     p = rng.random((n, k)) * (rng.random((n, k)) < 0.8)
     claims = rng.random(k) * (rng.random(k) < 0.3)
-    return HubView(t=0, drones=np.arange(n), tasks=np.arange(k) * 3, deadlines=rng.random(k) * 50,
-                   p=p, current=np.full(n, IDLE), claim_best=claims, claim_fail=1 - claims,
+    return HubView(t=0, drones=np.arange(n), tasks=np.arange(k) * 3, starts=np.zeros(k), deadlines=rng.random(k) * 50,
+                   travel=np.ones((n, k)), p=p, current=np.full(n, IDLE), claim_best=claims, claim_fail=1 - claims,
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, k)))
 
 
