@@ -33,6 +33,8 @@ class CentralPlanner:
         for report in reports:
             self._book.add(report.new_tasks)
         idle = {report.hub: report.idle for report in reports}
+        if not any(idle.values()):
+            return {h: () for h in idle}, 1
         cols = self._book.columns(t)
         choice: dict[int, int] = {}
         rounds = 0
@@ -44,6 +46,7 @@ class CentralPlanner:
             view = HubView(
                 t=t,
                 drones=np.array(drones, dtype=int),
+                hubs=hubs + 1,
                 tasks=cols.tasks,
                 starts=cols.starts,
                 deadlines=cols.deadlines,

@@ -32,6 +32,7 @@ class HubView(NamedTuple):
 
     t: int
     drones: np.ndarray  # (n,) own idle drones, in response order
+    hubs: np.ndarray  # (n,) the hub of each of them (all the viewing hub's, but for the fleet planner)
     tasks: np.ndarray  # (K,) package numbers
     starts: np.ndarray  # (K,) window starts
     deadlines: np.ndarray  # (K,) window ends

@@ -6,6 +6,7 @@ from agents.edd import EDD
 from agents.hungarian import Hungarian
 from agents.ibr import IBR
 from agents.policy import Policy
+from agents.scoba import SCoBA
 from world.config import SimulationConfig
 
 
@@ -16,4 +17,6 @@ def make_policy(config: SimulationConfig) -> Policy:
         return EDD()
     if config.policy == "hungarian":
         return Hungarian()
+    if config.policy == "scoba":
+        return SCoBA(params=config.scoba, spread=config.planner)
     raise ValueError(f"policy {config.policy!r} is not available")

@@ -15,7 +15,10 @@ import numpy as np
 from comms.local import run_episode
 from world.config import load
 
-CONFIGS = ((5, 15), (10, 100))
+CONFIGS = ((5, 15), (5, 50), (10, 100))
+# SCoBA's tree grows exponentially with its candidates (a 10-depot hub senses over 100 packages at the
+# start): beyond the default configuration it runs with the reference's scaling-run parameters.
+SCOBA_SCALING = {"max_tasks": 20, "conflict_threshold": 20}
 
 # Measured with the paper's public code on a two-core machine (shared/docs/reference-notes.md):
 # (depots, drones, policy) -> (mean step s, median step s or None, wall per trial s or None)
@@ -24,13 +27,15 @@ REFERENCE = {
     (5, 15, "edd"): (0.48e-3, 0.02e-3, 0.40),
     (5, 15, "hungarian"): (0.73e-3, 0.09e-3, 0.48),
     (5, 15, "scoba"): (41.7e-3, 0.11e-3, 6.3),
+    (5, 50, "ibr"): (3.3e-3, None, None),
     (10, 100, "ibr"): (18.7e-3, None, None),
     (10, 100, "edd"): (10.6e-3, None, None),
 }
 
 
 def measure(depots: int, drones: int, policy: str, trials: int) -> dict:
-    config = load(policy=policy, depots=depots, drones=drones)
+    scaling = policy == "scoba" and (depots, drones) != CONFIGS[0]
+    config = load(policy=policy, depots=depots, drones=drones, scoba=SCOBA_SCALING if scaling else None)
     run_episode(config, trials)  # warm caches and imports outside the timing
     steps, walls = [], []
     for trial in range(trials):
@@ -46,6 +51,8 @@ def measure(depots: int, drones: int, policy: str, trials: int) -> dict:
         "reference_step_mean_s": ref_mean, "reference_step_median_s": ref_median,
         "reference_wall_per_trial_s": ref_wall,
     }
+    if policy == "scoba":
+        row["scoba_params"] = config.scoba.model_dump()
     row["speedup_step_mean"] = ref_mean / row["step_mean_s"] if ref_mean else None
     row["speedup_wall_per_trial"] = ref_wall / row["wall_per_trial_s"] if ref_wall else None
     return row
@@ -58,6 +65,14 @@ def _fmt(seconds: float | None, unit: float = 1e-6, suffix: str = "us") -> str:
 def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = False,
          configs=CONFIGS) -> int:
     rows = [measure(d, n, p, trials) for d, n in configs for p in (policies or ["ibr", "edd", "hungarian"])]
+    ibr = {(r["depots"], r["drones"]): r for r in rows if r["policy"] == "ibr"}
+    ratios = []
+    for r in rows:
+        base = ibr.get((r["depots"], r["drones"]))
+        if r["policy"] == "scoba" and base is not None:
+            r["step_mean_over_ibr"] = r["step_mean_s"] / base["step_mean_s"]
+            r["step_median_over_ibr"] = r["step_median_s"] / base["step_median_s"]
+            ratios.append((r, base))
     if as_json:
         print(json.dumps(rows))
         return 0
@@ -71,4 +86,53 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
               f"{_fmt(r['step_median_s']):>10}{_fmt(r['wall_per_trial_s'], 1e-3, 'ms'):>10}"
               f"{_fmt(r['reference_step_mean_s']):>11}{x_step:>7}"
               f"{_fmt(r['reference_wall_per_trial_s'], 1e-3, 'ms'):>11}{x_wall:>7}")
+    if ratios:
+        print("SCoBA / IBR time per planning step (the paper: about two orders of magnitude)")
+        for r, base in ratios:
+            params = r["scoba_params"]
+            print(f"{r['depots']}/{r['drones']:<6}mean {_fmt(r['step_mean_s'])} / {_fmt(base['step_mean_s'])} "
+                  f"= {r['step_mean_over_ibr']:.1f}x, median {_fmt(r['step_median_s'])} / "
+                  f"{_fmt(base['step_median_s'])} = {r['step_median_over_ibr']:.1f}x  (max_tasks "
+                  f"{params['max_tasks']}, conflict_threshold {params['conflict_threshold']})")
+    return 0
+
+
+def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: int = 1) -> dict:
+    """Ticks per second of ``mrta run`` in lockstep (the world's loop, start-up excluded), beside the
+    same episodes in-process."""
+    import tempfile
+    from pathlib import Path
+
+    from comms.deploy import Deployment
+
+    config = load(policy=policy, depots=depots, drones=drones, trials=trials)
+    with tempfile.TemporaryDirectory() as logs, Deployment(config, logs=Path(logs)) as d:
+        deployed = d.results()
+    local = [run_episode(config, trial) for trial in range(trials)]
+    ticks = config.horizon * trials
+    deploy_s = sum(r.wall_time for r in deployed)
+    local_s = sum(r.wall_time for r in local)
+    return {"depots": depots, "drones": drones, "policy": policy, "ticks": ticks,
+            "deploy_ticks_per_s": ticks / deploy_s, "simulate_ticks_per_s": ticks / local_s,
+            "overhead_per_tick_s": (deploy_s - local_s) / ticks,
+            "same_outcomes": all(a.outcomes == _outcomes(m) for a, m in zip(local, deployed))}
+
+
+def _outcomes(msg):
+    from comms.world_node import episode_result
+
+    return episode_result(msg).outcomes
+
+
+def deploy_main(policies: list[str] | None = None, as_json: bool = False, configs=CONFIGS) -> int:
+    rows = [measure_deployment(d, n, p) for d, n in configs for p in (policies or ["ibr"])]
+    if as_json:
+        print(json.dumps(rows))
+        return 0
+    print("mrta run in lockstep (router, recorder, world and one process per hub on loopback)")
+    print(f"{'config':<8}{'policy':<11}{'run ticks/s':>12}{'simulate ticks/s':>18}{'overhead/tick':>15}{'same':>6}")
+    for r in rows:
+        print(f"{r['depots']}/{r['drones']:<6}{r['policy']:<11}{r['deploy_ticks_per_s']:>12.0f}"
+              f"{r['simulate_ticks_per_s']:>18.0f}{r['overhead_per_tick_s'] * 1e3:>12.2f} ms"
+              f"{'yes' if r['same_outcomes'] else 'NO':>6}")
     return 0

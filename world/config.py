@@ -6,6 +6,7 @@ wrong type or an out-of-range value is an error, never a silent default.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from agents.scoba import ScobaParams
 from comms import graphs
 from world.scenario import DEPOT_COUNTS, SENSING_RADIUS_KM, Conflict
 from world.travel import Spread
@@ -50,6 +52,7 @@ class SimulationConfig(BaseModel):
     planner_spread: Spread | None = Field(None, description="the policies' reading; default: the world's")
     welfare: Welfare = Field("max", description="IBR local welfare: max over drones, or at-least-one")
     max_rounds: int = Field(500, ge=1, le=4095, description="IBR's round limit")
+    scoba: ScobaParams = Field(ScobaParams(), description="SCoBA's parameters (a [scoba] table)")
     seed: int = Field(0, ge=0)
     trials: int = Field(1, ge=1)
 
@@ -106,15 +109,18 @@ def _one_line(err: ValidationError | graphs.GraphError) -> str:
 
 
 def load(path: str | None = None, **overrides: Any) -> SimulationConfig:
-    """A configuration from an optional TOML file, with non-None overrides applied on top."""
+    """A configuration from an optional TOML (or, by its suffix, JSON) file, with non-None overrides
+    applied on top."""
     data: dict[str, Any] = {}
     if path is not None:
         try:
-            data = tomllib.loads(Path(path).read_text())
+            text = Path(path).read_text()
         except FileNotFoundError:
             raise ConfigError(f"config file {path} does not exist") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+        try:
+            data = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+            raise ConfigError(f"config file {path} is not valid {'JSON' if str(path).endswith('.json') else 'TOML'}: {e}") from None
     data.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return SimulationConfig.model_validate(data)

@@ -10,10 +10,16 @@ from agents.policy import IDLE, HubView, Policy
 from agents.registry import make_policy
 from comms import graphs
 from comms.local import run_episode
-from world.config import load
+from world.config import GLOBAL_VIEW_POLICIES, load
 from world.world import World
 
-POLICIES = ["ibr", "edd", "hungarian"]
+POLICIES = ["ibr", "edd", "hungarian", "scoba"]
+GRAPHS = ["complete", "ring", "empty"]
+
+
+def _graph_for(policy: str, graph: str) -> str:
+    """A global-view policy (SCoBA) runs only under the complete graph."""
+    return "complete" if policy in GLOBAL_VIEW_POLICIES else graph
 
 
 @pytest.fixture
@@ -35,8 +41,8 @@ def test_implements_the_protocol(policy):
     assert isinstance(p, Policy) and p.name == policy and p.max_rounds >= 1
 
 
-@pytest.mark.parametrize("policy", POLICIES)
-@pytest.mark.parametrize("graph", ["complete", "ring", "empty"])
+@pytest.mark.parametrize("policy,graph", [(p, g) for p in POLICIES for g in GRAPHS
+                                          if g == "complete" or p not in GLOBAL_VIEW_POLICIES])
 def test_only_idle_drones_only_visible_available_packages(flights, policy, graph):
     config = load(policy=policy, graph=graph, seed=3)
     result = run_episode(config, 0)
@@ -58,7 +64,7 @@ def test_only_idle_drones_only_visible_available_packages(flights, policy, graph
 
 @pytest.mark.parametrize("policy", POLICIES)
 def test_deterministic_per_seed(policy):
-    config = load(policy=policy, graph="ring", seed=21)
+    config = load(policy=policy, graph=_graph_for(policy, "ring"), seed=21)
     a, b = run_episode(config, 2), run_episode(config, 2)
     assert a.outcomes == b.outcomes and a.dispatches == b.dispatches
 
@@ -66,7 +72,7 @@ def test_deterministic_per_seed(policy):
 def _random_view(rng, n, k):
     p = rng.random((n, k)) * (rng.random((n, k)) < 0.8)
     claims = rng.random(k) * (rng.random(k) < 0.3)
-    return HubView(t=0, drones=np.arange(n), tasks=np.arange(k) * 3, starts=np.zeros(k), deadlines=rng.random(k) * 50,
+    return HubView(t=0, drones=np.arange(n), hubs=np.arange(n) + 1, tasks=np.arange(k) * 3, starts=np.zeros(k), deadlines=rng.random(k) * 50,
                    travel=np.ones((n, k)), p=p, current=np.full(n, IDLE), claim_best=claims, claim_fail=1 - claims,
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, k)))
 
@@ -82,7 +88,7 @@ def test_respond_returns_valid_choices_and_is_pure(policy):
         assert np.array_equal(x, p.respond(view))
         for i, c in enumerate(x):
             assert c == IDLE or (0 <= c < len(view.tasks) and view.p[i, c] > 0)
-        if policy != "ibr":  # one-shot policies never double up on a package
+        if policy != "ibr":  # one-shot policies (and SCoBA's conflict resolution) never double up
             chosen = [c for c in x if c != IDLE]
             assert len(chosen) == len(set(chosen))
             assert not any(view.claimed[c] for c in chosen)

@@ -13,7 +13,7 @@ from world.world import World
 def _view(rng, n, k, claims=True):
     p = np.round(rng.random((n, k)), 2) * (rng.random((n, k)) < 0.85)
     c = (rng.random(k) * (rng.random(k) < 0.3)) if claims else np.zeros(k)
-    return HubView(t=0, drones=np.arange(n), tasks=np.arange(k), starts=np.zeros(k), deadlines=np.zeros(k), travel=np.ones((n, k)), p=p,
+    return HubView(t=0, drones=np.arange(n), hubs=np.ones(n, int), tasks=np.arange(k), starts=np.zeros(k), deadlines=np.zeros(k), travel=np.ones((n, k)), p=p,
                    current=np.full(n, IDLE), claim_best=c, claim_fail=1 - c,
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, k)))
 
@@ -42,7 +42,7 @@ def test_converged_profile_is_a_nash_equilibrium(welfare):
 
 
 def test_marginal_contribution_of_the_max_welfare():
-    view = HubView(t=0, drones=np.arange(2), tasks=np.arange(2), starts=np.zeros(2), deadlines=np.zeros(2), travel=np.ones((2, 2)),
+    view = HubView(t=0, drones=np.arange(2), hubs=np.ones(2, int), tasks=np.arange(2), starts=np.zeros(2), deadlines=np.zeros(2), travel=np.ones((2, 2)),
                    p=np.array([[0.9, 0.5], [0.6, 0.4]]), current=np.array([IDLE, 0]),
                    claim_best=np.array([0.0, 0.45]), claim_fail=np.array([1.0, 0.55]),
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, 2)))
@@ -53,7 +53,7 @@ def test_marginal_contribution_of_the_max_welfare():
 
 
 def test_ties_go_to_the_lowest_package_and_zero_gain_stays_idle():
-    view = HubView(t=0, drones=np.arange(1), tasks=np.arange(3), starts=np.zeros(3), deadlines=np.zeros(3), travel=np.ones((1, 3)),
+    view = HubView(t=0, drones=np.arange(1), hubs=np.ones(1, int), tasks=np.arange(3), starts=np.zeros(3), deadlines=np.zeros(3), travel=np.ones((1, 3)),
                    p=np.array([[0.0, 1.0, 1.0]]), current=np.array([2]),
                    claim_best=np.zeros(3), claim_fail=np.ones(3),
                    pending_drones=np.zeros(0, int), pending=np.zeros((0, 3)))
