@@ -2,12 +2,19 @@
 
 The same object runs in the in-process runner and in a hub process on Zenoh: it consumes
 :mod:`comms.messages` and produces them, and never sees the world's state or an unobserved hub.
+
+Which proposal of an observed hub g a turn reads is fixed by the turn protocol, not by arrival
+order: in round r, g's round-r proposal if g comes before this hub in round r's order, else g's
+round-(r-1) proposal (none in round 1). :meth:`Hub.ready` says whether those have arrived, so a hub
+process can act as soon as it may and the result is the sequential one.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import time
+
 import networkx as nx
+import numpy as np
 
 from agents.infoset import Columns, TaskBook
 from agents.policy import IDLE, HubView, Policy
@@ -17,10 +24,7 @@ from world.scenario import Scenario
 from world.travel import Spread
 
 _NO_DRONES = np.zeros(0, dtype=int)
-
-
-def _no_rows(k: int) -> np.ndarray:
-    return np.zeros((0, k))
+Choices = tuple[tuple[int, int], ...]
 
 
 class Hub:
@@ -31,16 +35,17 @@ class Hub:
         self.policy = policy
         self._schedule = schedule
         self._book = TaskBook(scenario, spread)
-        self._t = -1
+        self.t = -1
         self._idle: tuple[int, ...] = ()
         # Peers' messages of a tick may arrive before this hub's own report of that tick: keyed by tick.
         self._peer_idle: dict[int, dict[int, tuple[int, ...]]] = {}
-        self._peer_proposals: dict[int, dict[int, tuple[tuple[int, int], ...]]] = {}
+        self._peer_proposals: dict[int, dict[tuple[int, int], Choices]] = {}  # t -> (hub, round) -> choices
         self._choice: dict[int, int] = {}
         self._cols: Columns | None = None
+        self.last_round = 0  # the last round this hub took its turn in, this tick
 
     def on_report(self, report: TickReport) -> HubStatus:
-        self._t = report.t
+        self.t = report.t
         self._idle = report.idle
         for book in (self._peer_idle, self._peer_proposals):
             for stale in [t for t in book if t < report.t]:
@@ -48,41 +53,65 @@ class Hub:
         self._choice = {}
         self._book.add(report.new_tasks)
         self._cols = None
+        self.last_round = 0
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
 
     def on_status(self, status: HubStatus) -> None:
-        if status.hub in self.observed and status.t >= self._t:
+        if status.hub in self.observed and status.t >= self.t:
             self._peer_idle.setdefault(status.t, {})[status.hub] = status.idle
 
     def on_proposal(self, proposal: Proposal) -> None:
-        if proposal.hub in self.observed and proposal.t >= self._t:
-            self._peer_proposals.setdefault(proposal.t, {})[proposal.hub] = proposal.choices
+        if proposal.hub in self.observed and proposal.t >= self.t:
+            self._peer_proposals.setdefault(proposal.t, {})[(proposal.hub, proposal.round)] = proposal.choices
 
-    @property
-    def _proposals(self) -> dict[int, tuple[tuple[int, int], ...]]:
-        return self._peer_proposals.get(self._t, {})
-
-    def on_commit(self, commit: Commit) -> tuple[tuple[int, int], ...]:
-        """The tick's decisions become past actions: their packages leave K' for good."""
+    def on_commit(self, commit: Commit) -> Choices:
+        """The tick's decisions (every hub's last-round proposal) become past actions: their packages
+        leave K' for good. Returns this hub's dispatches."""
         mine = tuple(sorted(self._choice.items()))
+        final = self._peer_proposals.get(commit.t, {})
         self._book.mark_attempted(
-            [task for _, task in mine] + [task for choices in self._proposals.values() for _, task in choices]
+            [task for _, task in mine]
+            + [task for g in self.observed for _, task in final.get((g, commit.rounds), ())]
         )
         return mine
+
+    def _read(self, t: int, r: int) -> dict[int, tuple[int, int]]:
+        """For each observed hub, which (hub, round) proposal this turn reads (absent: none yet)."""
+        order = self._schedule.hub_order(t, r)
+        me = order.index(self.hub)
+        before = set(order[:me])
+        reads = {}
+        for g in self.observed:
+            if g in before:
+                reads[g] = (g, r)
+            elif r > 1:
+                reads[g] = (g, r - 1)
+        return reads
+
+    def ready(self, t: int, r: int) -> bool:
+        """Whether everything round r's turn reads has arrived: its report, the proposals it reads,
+        and (for a policy that plans for peers) the observed hubs' statuses."""
+        if self.t != t:
+            return False
+        if self.policy.plans_for_peers and len(self._peer_idle.get(t, {})) < len(self.observed):
+            return False
+        proposals = self._peer_proposals.get(t, {})
+        return all(key in proposals for key in self._read(t, r).values())
 
     def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
         k = len(cols.tasks)
         claim_best = np.zeros(k)
         claim_fail = np.ones(k)
-        for peer, choices in self._proposals.items():
-            for _, task in choices:
+        proposals = self._peer_proposals.get(t, {})
+        for peer, key in self._read(t, r).items():
+            for _, task in proposals.get(key, ()):
                 c = cols.index.get(task)
                 if c is not None:
                     p = cols.p[c, peer - 1]
                     if p > claim_best[c]:
                         claim_best[c] = p
                     claim_fail[c] *= 1.0 - p
-        pending_drones, pending = _NO_DRONES, _no_rows(k)
+        pending_drones, pending = _NO_DRONES, np.zeros((0, k))
         if r == 1 and self.policy.plans_for_peers:
             order = self._schedule.hub_order(t, 1)
             later = [h for h in order[order.index(self.hub) + 1:] if h in self.observed]
@@ -96,6 +125,7 @@ class Hub:
         return HubView(
             t=t,
             drones=np.array(drones),
+            hubs=np.full(len(drones), self.hub),
             tasks=cols.tasks,
             starts=cols.starts,
             deadlines=cols.deadlines,
@@ -109,18 +139,26 @@ class Hub:
         )
 
     def take_turn(self, t: int, r: int) -> Proposal:
-        """This hub's turn in round r: its idle drones respond; returns the proposal to publish."""
+        """This hub's turn in round r: its idle drones respond; returns the proposal to publish, with
+        the wall time the planning took."""
+        started = time.perf_counter()
+        self.last_round = r
         if not self._idle:
-            return Proposal(t=t, round=r, hub=self.hub, choices=(), changed=False)
+            return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._cols
         if cols is None:
             cols = self._cols = self._book.columns(t)
         if not len(cols.tasks):
-            return Proposal(t=t, round=r, hub=self.hub, choices=(), changed=False)
+            return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         drones = self._schedule.drone_order(t, r, self._idle)
-        view = self._view(t, r, drones, cols)
-        x = self.policy.respond(view)
-        new = {d: int(view.tasks[c]) for d, c in zip(drones, x) if c != IDLE}
+        x = self.policy.respond(self._view(t, r, drones, cols))
+        new = {d: int(cols.tasks[c]) for d, c in zip(drones, x.tolist()) if c != IDLE}
         changed = new != self._choice
         self._choice = new
-        return Proposal(t=t, round=r, hub=self.hub, choices=tuple(sorted(new.items())), changed=changed)
+        return Proposal(t, r, self.hub, tuple(sorted(new.items())), changed, time.perf_counter() - started)
+
+    def adopt(self, t: int, choices: Choices) -> Proposal:
+        """Take the fleet planner's decisions for this hub's drones (global-view policies)."""
+        self.last_round = 1
+        self._choice = dict(choices)
+        return Proposal(t=t, round=1, hub=self.hub, choices=tuple(sorted(choices)), changed=False, planning_s=0.0)

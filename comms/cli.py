@@ -9,7 +9,9 @@ import time
 from typing import Any
 
 from comms import graphs
-from world.config import ConfigError, SimulationConfig, load
+from pathlib import Path
+
+from world.config import GLOBAL_VIEW_POLICIES, ConfigError, SimulationConfig, load
 
 EXIT_USAGE = 2
 
@@ -38,11 +40,12 @@ def _progress(label: str):
     return show
 
 
-def add_episode_flags(p: argparse.ArgumentParser) -> None:
+def add_episode_flags(p: argparse.ArgumentParser, config_flag: str = "--config") -> None:
     """The flags of one configuration (shared by every command that runs episodes)."""
     g = p.add_argument_group("configuration (defaults: the paper's default configuration)")
-    g.add_argument("--config", metavar="FILE.toml", help="TOML file with any of the settings below; flags override it")
-    g.add_argument("--policy", choices=["ibr", "edd", "hungarian"], help="allocation policy (default ibr)")
+    g.add_argument(config_flag, dest="config", metavar="FILE.toml",
+                   help="TOML (or .json) file with any of the settings below; flags override it")
+    g.add_argument("--policy", choices=["ibr", "edd", "hungarian", "scoba"], help="allocation policy (default ibr)")
     g.add_argument("--graph", help="communication graph: complete, star, ring, empty, gammaK (edge-removal "
                    "series, K = 1..H), or a file of edges 'h1 h2' (h1 observes h2) (default complete)")
     g.add_argument("--undirected", action="store_true", default=None, help="add every edge's reverse")
@@ -91,22 +94,21 @@ def describe(config: SimulationConfig) -> dict[str, Any]:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from comms.local import run_trials
-    from world.summary import summarize
 
     config = config_from(args)
     started = time.perf_counter()
     results = run_trials(config, workers=args.workers, progress=_progress(f"{config.policy} trials"))
-    wall = time.perf_counter() - started
-    out = describe(config) | summarize(results)
-    rounds_mean, rounds_max = out.pop("rounds_mean"), out.pop("rounds_max")
-    is_ibr = config.policy == "ibr"
-    out["ibr_rounds_mean"] = rounds_mean if is_ibr else None
-    out["ibr_rounds_max"] = rounds_max if is_ibr else None
-    out["wall_time_per_trial_s"] = sum(r.wall_time for r in results) / len(results)
-    out["wall_time_s"] = wall
+    out = batch_output(config, results, time.perf_counter() - started)
+    if args.per_package:
+        out["outcomes"] = [[[o.task, o.delivered, o.drone] for o in r.outcomes] for r in results]
     if args.json:
         print(json.dumps(out))
         return 0
+    results_table(out)
+    return 0
+
+
+def results_table(out: dict[str, Any]) -> None:
     us = lambda s: "-" if s is None else f"{s * 1e6:.1f} us"  # noqa: E731
     print(f"{out['policy']} on {out['graph']} graph (gamma {out['gamma']}), {out['depots']} depots, "
           f"{out['drones']} drones, p_new {out['p_new']}, window {out['window']:g}, {out['trials']} trial(s), seed {out['seed']}")
@@ -118,10 +120,122 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                    f"p95 {us(out['step_time_p95_s'])}"),
         ("IBR rounds per step", "-" if out["ibr_rounds_mean"] is None
          else f"mean {out['ibr_rounds_mean']:.2f}, max {out['ibr_rounds_max']}"),
-        ("wall time per trial", f"{out['wall_time_per_trial_s'] * 1e3:.1f} ms ({wall:.1f} s in all)"),
+        ("wall time per trial", f"{out['wall_time_per_trial_s'] * 1e3:.1f} ms ({out['wall_time_s']:.1f} s in all)"),
     ]
     for name, value in rows:
         print(f"  {name:<24}{value}")
+
+
+def batch_output(config: SimulationConfig, results, wall: float) -> dict[str, Any]:
+    from world.summary import summarize
+
+    out = describe(config) | summarize(results)
+    rounds_mean, rounds_max = out.pop("rounds_mean"), out.pop("rounds_max")
+    is_ibr = config.policy == "ibr"
+    out["ibr_rounds_mean"] = rounds_mean if is_ibr else None
+    out["ibr_rounds_max"] = rounds_max if is_ibr else None
+    out["wall_time_per_trial_s"] = sum(r.wall_time for r in results) / len(results)
+    out["wall_time_s"] = wall
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from comms.deploy import DeployError, Deployment
+    from comms.world_node import episode_result
+
+    config = config_from(args)
+    started = time.perf_counter()
+    show = _progress("ticks")
+    total = config.trials * config.horizon
+
+    def progress(trial: int, t: int) -> None:
+        if show:
+            show(trial * config.horizon + t + 1, total)
+
+    deployment = Deployment(config, logs=Path(args.logs), round_timeout=args.round_timeout, realtime=args.realtime)
+    try:
+        with deployment:
+            results = [episode_result(m) for m in deployment.results(progress)]
+    except DeployError as e:
+        print(f"mrta run: error: {e}", file=sys.stderr)
+        return 1
+    out = batch_output(config, results, time.perf_counter() - started)
+    out["run"] = deployment.run
+    out["mcap"] = str(deployment.mcap)
+    if args.per_package:
+        out["outcomes"] = [[[o.task, o.delivered, o.drone] for o in r.outcomes] for r in results]
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    results_table(out)
+    print(f"  {'recording':<24}{out['mcap']}")
+    return 0
+
+
+def _role_args(args: argparse.Namespace) -> dict:
+    from comms.node import session_config
+
+    return session_config(args)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from comms import router
+    from comms.acl import SCOUTING_OFF
+    from comms.node import layered_config, stop_on_signals
+
+    overrides = {"mode": "router", "scouting": SCOUTING_OFF, "adminspace": {"enabled": True}}
+    if args.listen or not args.zenoh_config:
+        overrides["listen"] = {"endpoints": args.listen or ["tcp/127.0.0.1:0"]}
+    return router.main(layered_config(args.zenoh_config, overrides), stop_on_signals())
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from comms import world_node
+    from comms.node import stop_on_signals
+
+    config = config_from(args)
+    wait_for = {r for r in args.wait_for.split(",") if r}
+    return world_node.main(_role_args(args), args.run, config, stop_on_signals(), wait_for=wait_for,
+                           start_timeout=args.start_timeout, round_timeout=args.round_timeout,
+                           realtime=args.realtime)
+
+
+def cmd_hub(args: argparse.Namespace) -> int:
+    from comms import hub_node
+    from comms.node import stop_on_signals
+
+    config = config_from(args)
+    if not 1 <= args.hub <= config.depots:
+        raise ConfigError(f"hub {args.hub} does not exist (hubs are 1..{config.depots})")
+    return hub_node.main(_role_args(args), args.run, config, args.hub, stop_on_signals())
+
+
+def cmd_planner(args: argparse.Namespace) -> int:
+    from comms import planner_node
+    from comms.node import stop_on_signals
+
+    return planner_node.main(_role_args(args), args.run, config_from(args), stop_on_signals())
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from comms import recorder
+    from comms.node import stop_on_signals
+
+    return recorder.main(_role_args(args), args.run, Path(args.out), stop_on_signals())
+
+
+def cmd_acl(args: argparse.Namespace) -> int:
+    from comms import acl
+    from comms.wire import Keys
+
+    config = config_from(args)
+    g = config.comm_graph()
+    planner = config.policy in GLOBAL_VIEW_POLICIES
+    creds = acl.Credentials.generate(acl.roles(sorted(g.nodes), planner=planner))
+    where = Path(args.credentials_dir) / "users.txt" if args.credentials_dir else Path("users.txt")
+    if args.credentials_dir:
+        creds.write(Path(args.credentials_dir))
+    print(acl.dumps(acl.router_config(g, Keys(args.run), where, planner=planner)))
     return 0
 
 
@@ -143,9 +257,11 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from comms.bench import main as bench_main
+    from comms import bench
 
-    return bench_main(trials=args.trials, policies=args.policies.split(","), as_json=args.json)
+    if args.deploy:
+        return bench.deploy_main(policies=args.policies.split(","), as_json=args.json)
+    return bench.main(trials=args.trials, policies=args.policies.split(","), as_json=args.json)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -192,7 +308,80 @@ def parser() -> argparse.ArgumentParser:
     add_episode_flags(s)
     s.add_argument("--workers", type=int, help="processes for the trials (default: one per core)")
     s.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    s.add_argument("--per-package", action="store_true", dest="per_package",
+                   help="with --json: add 'outcomes', per trial [package, delivered, drone] for every package")
     s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser(
+        "run", help="the same trials as separate processes on a Zenoh router (hubs, world, recorder)",
+        description="Start a Zenoh router (with access control derived from the communication graph), a "
+        "recorder writing every message to logs/<run>.mcap, one process per hub and the world; run the "
+        "trials in lockstep; print the same results as 'mrta simulate' plus the recording's path; stop "
+        "every process. A global-view policy (scoba) runs as one fleet planner process that hears every "
+        "hub's sensed packages and idle drones: the one deliberately centralised role, allowed only "
+        "under the complete graph.")
+    add_episode_flags(r)
+    r.add_argument("--logs", default="logs", help="folder for the run's folder and recording (default logs)")
+    r.add_argument("--round-timeout", type=float, default=10.0, dest="round_timeout",
+                   help="seconds the world waits for a hub's proposal in a round (default 10)")
+    r.add_argument("--realtime", type=float, metavar="SECONDS",
+                   help="pace ticks by the wall clock, one tick every SECONDS (default: lockstep, as fast as possible)")
+    r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    r.add_argument("--per-package", action="store_true", dest="per_package", help="as for simulate")
+    r.set_defaults(func=cmd_run)
+
+    from comms.node import add_connection_flags
+
+    ro = sub.add_parser("router", help="a Zenoh router (a role of 'mrta run', alone)",
+                        description="A Zenoh router in this Python process; prints the locators it listens on.")
+    ro.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+                    help="endpoint to listen on (default tcp/127.0.0.1:0: loopback, a free port)")
+    ro.add_argument("-c", "--zenoh-config", "--config", dest="zenoh_config", metavar="FILE",
+                    help="router configuration (JSON5), e.g. the output of 'mrta acl'")
+    ro.add_argument("--run", default="", help="(unused by the router; accepted for symmetry)")
+    ro.set_defaults(func=cmd_router)
+
+    w = sub.add_parser("world", help="the world process: clock, physics, package arrivals, claims",
+                       description="The world: publishes each hub's packages and its drones' outcomes, waits "
+                       "for the hubs' proposals in lockstep, dispatches, resolves claims; prints one JSON "
+                       "line of results per trial.")
+    add_connection_flags(w)
+    add_episode_flags(w, "--sim-config")
+    w.add_argument("--wait-for", dest="wait_for", default="", help="other roles to wait for, comma-separated")
+    w.add_argument("--start-timeout", type=float, default=60.0, dest="start_timeout")
+    w.add_argument("--round-timeout", type=float, default=10.0, dest="round_timeout")
+    w.add_argument("--realtime", type=float, metavar="SECONDS")
+    w.set_defaults(func=cmd_world)
+
+    h = sub.add_parser("hub", help="one hub process: plans for its own drones from what it hears",
+                       description="One hub: keeps its information set from what the router lets it hear and "
+                       "plans for its idle drones with the configured policy.")
+    h.add_argument("--hub", type=int, required=True, help="hub number, 1..H")
+    add_connection_flags(h)
+    add_episode_flags(h, "--sim-config")
+    h.set_defaults(func=cmd_hub)
+
+    pl = sub.add_parser("planner", help="the fleet planner of a global-view policy (scoba)",
+                        description="The one centralised role: hears every hub's sensed packages and idle "
+                        "drones and answers each hub with its drones' dispatches (complete graph only).")
+    add_connection_flags(pl)
+    add_episode_flags(pl, "--sim-config")
+    pl.set_defaults(func=cmd_planner)
+
+    rec = sub.add_parser("record", help="record every message of a run to MCAP",
+                         description="Subscribe to mrta/<run>/** and write every message to one MCAP file.")
+    add_connection_flags(rec)
+    rec.add_argument("--out", required=True, help="the MCAP file to write")
+    rec.set_defaults(func=cmd_record)
+
+    a = sub.add_parser("acl", help="print the router configuration with the ACL of a graph",
+                       description="Print a complete Zenoh router configuration for one run: default deny, "
+                       "one user per role, each hub hearing exactly the hubs it observes.")
+    add_episode_flags(a)
+    a.add_argument("--run", default="run", help="run id (key prefix mrta/<run>)")
+    a.add_argument("--credentials-dir", dest="credentials_dir",
+                   help="also write the generated credentials there (owner-only); else only the config is printed")
+    a.set_defaults(func=cmd_acl)
 
     c = sub.add_parser("compare", help="several policies on the same seeds, with paired differences",
                        description="Run the same trials (common random numbers) for several policies and "
@@ -213,10 +402,12 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="time per planning step and per trial, beside the paper's code",
                        description="Benchmark: mean and median time per planning step (all hubs of one tick) "
-                       "and wall time per trial at 5 depots/15 drones and 10 depots/100 drones, with the "
-                       "reference code's figures and the speed-up.")
+                       "and wall time per trial at 5 depots/15, 5/50 and 10/100 drones, with the reference "
+                       "code's figures and the speed-up (SCoBA beside IBR with their ratio).")
     b.add_argument("--trials", type=int, default=20, help="trials per configuration (default 20)")
     b.add_argument("--policies", default="ibr,edd,hungarian")
+    b.add_argument("--deploy", action="store_true",
+                   help="instead: ticks per second of 'mrta run' (one trial each) against 'mrta simulate'")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
     return p

@@ -1,10 +1,5 @@
-"""The in-process transport: world and hubs in one process, messages on an in-memory bus.
-
-The bus applies the communication graph exactly as the Zenoh router's access-control rules do: a
-hub's status and proposals reach the hubs that observe it and the world, nobody else. Hubs of one
-phase of the turn protocol compute their proposals before any of them is delivered, as they would
-in separate processes.
-"""
+"""The in-process transport: the world's clock (:func:`world.clock.run_world`) and the hubs in one
+process, messages passed as objects, and trials spread over the cores."""
 
 from __future__ import annotations
 
@@ -22,31 +17,70 @@ from agents.central import CentralPlanner
 from agents.hub import Hub
 from agents.policy import Policy
 from agents.registry import make_policy
-from comms.messages import Commit, HubStatus, Proposal
+from comms.messages import Commit, Proposal, TickReport
 from comms.protocol import TurnSchedule
 from world.config import SimulationConfig
-from world.scenario import Scenario, depot_locations, package_box
-from world.streams import EpisodeStreams
-from world.tasks import generate_tasks
+from comms import setup
+from world.clock import run_world
 from world.world import EpisodeResult, World
 
 
-class Bus:
-    def __init__(self, graph: nx.DiGraph, hubs: dict[int, Hub]) -> None:
+class HubsInProcess:
+    """Transport: the hubs are objects here; a hub's status and proposals reach the hubs observing it
+    and the world, nobody else (what the router's ACL does on Zenoh). Hubs of one phase compute their
+    proposals before any of them is delivered, as separate processes would."""
+
+    def __init__(self, graph: nx.DiGraph, hubs: dict[int, Hub], schedule: TurnSchedule) -> None:
+        self._hubs = hubs
+        self._schedule = schedule
         self._observers = {h: [hubs[g] for g in sorted(graph.predecessors(h))] for h in graph.nodes}
-        self.proposals: dict[int, Proposal] = {}  # the world's subscription: latest proposal per hub
-        self.messages = 0
 
-    def publish_status(self, status: HubStatus) -> None:
-        self.messages += 1
-        for hub in self._observers[status.hub]:
-            hub.on_status(status)
+    def send_reports(self, reports: list[TickReport]) -> None:
+        for report in reports:
+            status = self._hubs[report.hub].on_report(report)
+            for hub in self._observers[status.hub]:
+                hub.on_status(status)
 
-    def publish_proposal(self, proposal: Proposal) -> None:
-        self.messages += 1
-        self.proposals[proposal.hub] = proposal
-        for hub in self._observers[proposal.hub]:
-            hub.on_proposal(proposal)
+    def proposals(self, t: int, r: int) -> dict[int, Proposal]:
+        heard = {}
+        for phase in self._schedule.phases(t, r):
+            for proposal in [self._hubs[h].take_turn(t, r) for h in phase]:
+                heard[proposal.hub] = proposal
+                for hub in self._observers[proposal.hub]:
+                    hub.on_proposal(proposal)
+        return heard
+
+    def next_round(self, t: int, r: int) -> None:
+        pass
+
+    def commit(self, commit: Commit) -> None:
+        for hub in self._hubs.values():
+            hub.on_commit(commit)
+
+
+class PlannerInProcess:
+    """Transport: one planner hears every hub's report and decides for the whole fleet."""
+
+    def __init__(self, planner: CentralPlanner) -> None:
+        self._planner = planner
+        self._reports: list[TickReport] = []
+
+    def send_reports(self, reports: list[TickReport]) -> None:
+        self._reports = reports
+
+    def proposals(self, t: int, r: int) -> dict[int, Proposal]:
+        started = time.perf_counter()
+        dispatches, _ = self._planner.plan(self._reports)
+        planning = time.perf_counter() - started
+        # the planner's whole time is booked on the first hub: per step it is the fleet's planning time
+        return {h: Proposal(t, 1, h, choices, False, planning if i == 0 else 0.0)
+                for i, (h, choices) in enumerate(sorted(dispatches.items()))}
+
+    def next_round(self, t: int, r: int) -> None:
+        pass
+
+    def commit(self, commit: Commit) -> None:
+        pass
 
 
 @dataclass(frozen=True)
@@ -54,112 +88,48 @@ class Episode:
     """Everything fixed before the first tick of one trial."""
 
     config: SimulationConfig
-    scenario: Scenario
     world: World
     graph: nx.DiGraph
     schedule: TurnSchedule
 
     @classmethod
     def build(cls, config: SimulationConfig, trial: int) -> Episode:
-        streams = EpisodeStreams.of(config.seed, trial)
-        scenario = Scenario(depot_locations(config.depots), config.sensing_radius_km)
-        tasks = generate_tasks(
-            streams.tasks, package_box(config.depots, config.conflict), initial=config.initial_packages,
-            p_new=config.p_new, window=config.window, arrivals_until=min(config.arrivals_until, config.horizon),
-        )
-        world = World(scenario, tasks, config.drones, streams.travel_key, config.spread)
         graph = config.comm_graph()
-        return cls(config, scenario, world, graph, TurnSchedule(graph, streams.schedule_key))
+        return cls(config, setup.world(config, trial), graph, setup.schedule(config, graph, trial))
 
     @functools.cached_property
     def policy(self) -> Policy:
         return make_policy(self.config)
 
     def hubs(self) -> dict[int, Hub]:
-        return {
-            h: Hub(h, self.scenario, self.graph, self.policy, self.schedule, self.config.planner)
-            for h in sorted(self.graph.nodes)
-        }
+        return {h: Hub(h, self.world.scenario, self.graph, self.policy, self.schedule, self.config.planner)
+                for h in sorted(self.graph.nodes)}
+
+    def planner(self) -> CentralPlanner:
+        return CentralPlanner(self.world.scenario, self.policy, self.schedule, self.config.planner,
+                              self.world.hub_of)
+
+    def run(self, transport) -> EpisodeResult:
+        started = time.perf_counter()
+        result = run_world(self.world, transport, self.config.horizon, self.policy.max_rounds)
+        result.wall_time = time.perf_counter() - started
+        return result
 
 
 def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
-    """One trial, each hub planning for itself from what the bus lets it hear (a policy that needs a
-    global view, SCoBA, plans for the whole fleet as one planner instead)."""
-    started = time.perf_counter()
+    """One trial, each hub planning for itself from what the graph lets it hear (a policy that needs
+    a global view, SCoBA, plans for the whole fleet as one planner instead)."""
     episode = Episode.build(config, trial)
     if episode.policy.global_view:
-        return _run_planner(episode, started)
-    world = episode.world
-    hubs = episode.hubs()
-    bus = Bus(episode.graph, hubs)
-    max_rounds = next(iter(hubs.values())).policy.max_rounds
-    step_times: list[float] = []
-    rounds_used: list[int] = []
-    for t in range(config.horizon):
-        reports = world.begin_tick(t)
-        for report in reports:
-            bus.publish_status(hubs[report.hub].on_report(report))
-        bus.proposals = {}
-        planning = 0.0
-        rounds = 0
-        for r in range(1, max_rounds + 1):
-            rounds = r
-            changed = False
-            for phase in episode.schedule.phases(t, r):
-                proposals = []
-                for h in phase:
-                    start = time.perf_counter()
-                    proposals.append(hubs[h].take_turn(t, r))
-                    planning += time.perf_counter() - start
-                for proposal in proposals:
-                    bus.publish_proposal(proposal)
-                    changed |= proposal.changed
-            if not changed:
-                break
-        for h, proposal in sorted(bus.proposals.items()):
-            world.dispatch(t, h, proposal.choices)
-        commit = Commit(t=t, rounds=rounds)
-        for hub in hubs.values():
-            hub.on_commit(commit)
-        if world.has_active_packages(t):
-            step_times.append(planning)
-            if any(r.idle for r in reports):
-                rounds_used.append(rounds)
-    result = world.finish(config.horizon)
-    result.step_times = step_times
-    result.rounds = rounds_used
-    result.wall_time = time.perf_counter() - started
-    return result
+        return episode.run(PlannerInProcess(episode.planner()))
+    return episode.run(HubsInProcess(episode.graph, episode.hubs(), episode.schedule))
 
 
 def run_centralized_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
     """The same trial under one planner that senses what any hub senses and decides for every drone:
-    how global-view policies run, and the reference the decentralised hubs must reproduce."""
-    return _run_planner(Episode.build(config, trial), time.perf_counter())
-
-
-def _run_planner(episode: Episode, started: float) -> EpisodeResult:
-    config = episode.config
-    world = episode.world
-    planner = CentralPlanner(episode.scenario, episode.policy, episode.schedule, config.planner, world.hub_of)
-    step_times: list[float] = []
-    rounds_used: list[int] = []
-    for t in range(config.horizon):
-        reports = world.begin_tick(t)
-        start = time.perf_counter()
-        dispatches, rounds = planner.plan(reports)
-        planning = time.perf_counter() - start
-        for h, choices in sorted(dispatches.items()):
-            world.dispatch(t, h, choices)
-        if world.has_active_packages(t):
-            step_times.append(planning)
-            if any(r.idle for r in reports):
-                rounds_used.append(rounds)
-    result = world.finish(config.horizon)
-    result.step_times = step_times
-    result.rounds = rounds_used
-    result.wall_time = time.perf_counter() - started
-    return result
+    the reference the decentralised hubs must reproduce."""
+    episode = Episode.build(config, trial)
+    return episode.run(PlannerInProcess(episode.planner()))
 
 
 def _run_one(args: tuple[SimulationConfig, int]) -> EpisodeResult:

@@ -57,6 +57,7 @@ class Proposal(NamedTuple):
     hub: int
     choices: tuple[tuple[int, int], ...]  # (drone, task) for the hub's idle drones that go
     changed: bool
+    planning_s: float = 0.0  # wall time of the hub's turn
 
 
 class Commit(NamedTuple):

@@ -72,3 +72,46 @@ def test_graph_command():
     assert len(data["edges"]) == 18
     text = mrta("graph", "--graph", "star").stdout
     assert "gamma = 5" in text and "hub 2 observes 1" in text
+
+
+def test_scoba_outside_the_complete_graph_is_one_line_and_exit_2():
+    out = mrta("simulate", "--policy", "scoba", "--graph", "ring")
+    assert out.returncode == 2 and out.stdout == ""
+    assert len(out.stderr.strip().splitlines()) == 1 and "complete graph" in out.stderr
+
+
+def test_acl_command_prints_a_router_config_and_writes_private_credentials(tmp_path):
+    import stat
+
+    out = mrta("acl", "--graph", "ring", "--depots", "5", "--run", "demo", "--credentials-dir", str(tmp_path / "c"))
+    assert out.returncode == 0, out.stderr
+    conf = json.loads(out.stdout)
+    assert conf["access_control"]["default_permission"] == "deny"
+    assert {s["id"] for s in conf["access_control"]["subjects"]} >= {"world", "recorder", "hub1", "hub5"}
+    for f in (tmp_path / "c").iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600
+    assert stat.S_IMODE((tmp_path / "c").stat().st_mode) == 0o700
+
+
+def test_docker_compose_names_every_role_with_explicit_endpoints():
+    """Docker cannot run on this machine; what can be checked is that the file parses, that every
+    role is a service built from one image, and that the commands are valid mrta invocations."""
+    from pathlib import Path
+
+    import yaml
+
+    compose = yaml.safe_load((Path(__file__).parents[2] / "docker-compose.yml").read_text())
+    services = compose["services"]
+    assert {"setup", "router", "recorder", "world", *(f"hub{h}" for h in range(1, 6))} <= services.keys()
+    assert len({s["image"] for s in services.values()}) == 1
+    commands = {}
+    for name, service in services.items():
+        words = service["command"].replace('sh -c "', "").rstrip('"').split(">")[0].split()
+        assert words[0] == "mrta"
+        if name not in ("setup", "router"):
+            assert "--connect tcp/router:7447" in service["command"]
+            assert f"/credentials/{name}.credentials" in service["command"]
+        commands[words[1]] = words[1:]
+    for words in commands.values():  # every subcommand and flag used exists
+        out = mrta(*words, "--help")
+        assert out.returncode == 0, out.stderr

@@ -1,0 +1,29 @@
+"""``mrta router``: a Zenoh router in a Python process (no external binary), with the run's ACL.
+
+It listens where told (by default on loopback, on a free port the system picks), prints the
+locators it actually listens on as its first line of output, and runs until SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import json
+
+import zenoh
+
+
+def locators(session: zenoh.Session) -> list[str]:
+    for reply in session.get(f"@/{session.zid()}/router", timeout=5.0):
+        if reply.ok:
+            return json.loads(reply.ok.payload.to_string())["locators"]
+    raise RuntimeError("router: its admin space did not answer with its locators")
+
+
+def main(conf: zenoh.Config, stop) -> int:
+    session = zenoh.open(conf)
+    try:
+        print("router: listening on " + " ".join(locators(session)), flush=True)
+        while not stop.wait(0.2):
+            pass
+        return 0
+    finally:
+        session.close()

@@ -1,0 +1,60 @@
+"""The world's clock: one tick after another, the same loop for every transport.
+
+Per tick the world sends each hub its report, lets the hubs plan in rounds (a new round only if some
+proposal of the last one changed, up to the policy's round limit), dispatches every hub's last
+proposal and commits the tick. How reports reach hubs and proposals come back is the transport's
+business: in-process calls (:mod:`comms.local`) or Zenoh messages (:mod:`comms.world_node`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+from comms.messages import Commit, Proposal, TickReport
+from world.world import EpisodeResult, World
+
+
+class Transport(Protocol):
+    def send_reports(self, reports: list[TickReport]) -> None: ...
+
+    def proposals(self, t: int, r: int) -> dict[int, Proposal]:
+        """Every live hub's round-r proposal of tick t (waiting for them as needed)."""
+        ...
+
+    def next_round(self, t: int, r: int) -> None: ...
+
+    def commit(self, commit: Commit) -> None: ...
+
+
+def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
+              on_tick: Callable[[int], None] | None = None) -> EpisodeResult:
+    step_times: list[float] = []
+    rounds_used: list[int] = []
+    for t in range(horizon):
+        reports = world.begin_tick(t)
+        transport.send_reports(reports)
+        planning = 0.0
+        rounds = 0
+        proposals: dict[int, Proposal] = {}
+        for r in range(1, max_rounds + 1):
+            if r > 1:
+                transport.next_round(t, r)
+            proposals = transport.proposals(t, r)
+            planning += sum(p.planning_s for p in proposals.values())
+            rounds = r
+            if not any(p.changed for p in proposals.values()):
+                break
+        for h, proposal in sorted(proposals.items()):
+            world.dispatch(t, h, proposal.choices)
+        transport.commit(Commit(t=t, rounds=rounds))
+        if world.has_active_packages(t):
+            step_times.append(planning)
+            if any(report.idle for report in reports):
+                rounds_used.append(rounds)
+        if on_tick is not None:
+            on_tick(t)
+    result = world.finish(horizon)
+    result.step_times = step_times
+    result.rounds = rounds_used
+    return result
