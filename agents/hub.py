@@ -44,7 +44,9 @@ class Hub:
         self._cols: Columns | None = None
         self.last_round = 0  # the last round this hub took its turn in, this tick
 
-    def on_report(self, report: TickReport) -> HubStatus:
+    def on_report(self, report: TickReport) -> HubStatus | None:
+        """Take the tick's report; returns the status to publish to observers, if the policy reads
+        statuses (only one that plans for peers does: the others would only pay for the messages)."""
         self.t = report.t
         self._idle = report.idle
         for book in (self._peer_idle, self._peer_proposals):
@@ -54,6 +56,8 @@ class Hub:
         self._book.add(report.new_tasks)
         self._cols = None
         self.last_round = 0
+        if not self.policy.plans_for_peers:
+            return None
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
 
     def on_status(self, status: HubStatus) -> None:
@@ -93,10 +97,21 @@ class Hub:
         and (for a policy that plans for peers) the observed hubs' statuses."""
         if self.t != t:
             return False
+        if not self._can_plan(t):
+            return True  # its proposal is empty whatever the others chose: no need to wait for them
         if self.policy.plans_for_peers and len(self._peer_idle.get(t, {})) < len(self.observed):
             return False
         proposals = self._peer_proposals.get(t, {})
         return all(key in proposals for key in self._read(t, r).values())
+
+    def _columns(self, t: int) -> Columns:
+        if self._cols is None:
+            self._cols = self._book.columns(t)
+        return self._cols
+
+    def _can_plan(self, t: int) -> bool:
+        """Whether this hub has an idle drone and an available package this tick."""
+        return bool(self._idle) and len(self._columns(t).tasks) > 0
 
     def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
         k = len(cols.tasks)
@@ -143,13 +158,9 @@ class Hub:
         the wall time the planning took."""
         started = time.perf_counter()
         self.last_round = r
-        if not self._idle:
+        if not self._can_plan(t):
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._cols
-        if cols is None:
-            cols = self._cols = self._book.columns(t)
-        if not len(cols.tasks):
-            return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         drones = self._schedule.drone_order(t, r, self._idle)
         x = self.policy.respond(self._view(t, r, drones, cols))
         new = {d: int(cols.tasks[c]) for d, c in zip(drones, x.tolist()) if c != IDLE}

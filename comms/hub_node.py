@@ -58,8 +58,9 @@ class HubNode:
             report = msg.core()
             status = hub.on_report(report)
             self.round = 1
-            self.node.publish(keys.status(self.hub_id), wire.HubStatusMsg(
-                trial=self.trial, t=status.t, hub=status.hub, idle=status.idle))
+            if status is not None:
+                self.node.publish(keys.status(self.hub_id), wire.HubStatusMsg(
+                    trial=self.trial, t=status.t, hub=status.hub, idle=status.idle))
             if self.global_view:
                 self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(self.trial, report))
         elif isinstance(msg, wire.HubStatusMsg):

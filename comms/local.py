@@ -38,8 +38,9 @@ class HubsInProcess:
     def send_reports(self, reports: list[TickReport]) -> None:
         for report in reports:
             status = self._hubs[report.hub].on_report(report)
-            for hub in self._observers[status.hub]:
-                hub.on_status(status)
+            if status is not None:
+                for hub in self._observers[status.hub]:
+                    hub.on_status(status)
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         heard = {}

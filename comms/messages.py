@@ -6,7 +6,7 @@ serialises them. A tick t runs:
 1. world -> each hub h: :class:`TickReport` (new packages in h's sensing region, what h's drones found
    on arrival, which of h's drones are idle at their hub);
 2. hub h -> its observers: :class:`HubStatus` (its drones idle at t, i.e. a_j(t-1) = idle: part of
-   the observers' information set, eq. (5));
+   the observers' information set, eq. (5)), sent only when the policy reads it (Hungarian);
 3. rounds r = 1, 2, ... of turns: hub h -> its observers and the world: :class:`Proposal` (tentative
    choices of its idle drones, and whether they changed in this round); the world ends the rounds
    when no proposal of a round changed, or at the policy's round limit;
