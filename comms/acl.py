@@ -108,7 +108,7 @@ def access_control(graph: nx.DiGraph, keys: Keys, *, planner: bool) -> dict:
     for watcher in (WORLD, WATCHER):
         grant(watcher, f"{watcher}-asks-alive", ["liveliness_query"], "ingress", [keys.alive_all])
         grant(watcher, f"{watcher}-watches", ["liveliness_token"], "egress", [keys.alive_all])
-    hears(WATCHER, [keys.results, keys.start])
+    hears(WATCHER, [keys.results, keys.start, keys.viz_all])
     hears(RECORDER, [keys.all])
     if planner:
         publishes(PLANNER, [f"{keys.prefix}/planner/**"])

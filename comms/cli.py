@@ -12,6 +12,7 @@ from comms import graphs
 from pathlib import Path
 
 from world.config import GLOBAL_VIEW_POLICIES, ConfigError, SimulationConfig, load
+from world.summary import batch_output, describe
 
 EXIT_USAGE = 2
 
@@ -74,24 +75,6 @@ def config_from(args: argparse.Namespace) -> SimulationConfig:
     return load(args.config, **{k: v for k, v in vars(args).items() if k in names})
 
 
-def describe(config: SimulationConfig) -> dict[str, Any]:
-    g = config.comm_graph()
-    return {
-        "policy": config.policy,
-        "graph": config.graph + (" (undirected)" if config.undirected else ""),
-        "gamma": graphs.gamma(g),
-        "depots": config.depots,
-        "drones": config.drones,
-        "trials": config.trials,
-        "seed": config.seed,
-        "p_new": config.p_new,
-        "window": config.window,
-        "horizon": config.horizon,
-        "conflict": config.conflict.value,
-        "init": config.initial_packages,
-    }
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     from comms.local import run_trials
 
@@ -126,19 +109,6 @@ def results_table(out: dict[str, Any]) -> None:
         print(f"  {name:<24}{value}")
 
 
-def batch_output(config: SimulationConfig, results, wall: float) -> dict[str, Any]:
-    from world.summary import summarize
-
-    out = describe(config) | summarize(results)
-    rounds_mean, rounds_max = out.pop("rounds_mean"), out.pop("rounds_max")
-    is_ibr = config.policy == "ibr"
-    out["ibr_rounds_mean"] = rounds_mean if is_ibr else None
-    out["ibr_rounds_max"] = rounds_max if is_ibr else None
-    out["wall_time_per_trial_s"] = sum(r.wall_time for r in results) / len(results)
-    out["wall_time_s"] = wall
-    return out
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     from comms.deploy import DeployError, Deployment
     from comms.world_node import episode_result
@@ -152,9 +122,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         if show:
             show(trial * config.horizon + t + 1, total)
 
-    deployment = Deployment(config, logs=Path(args.logs), round_timeout=args.round_timeout, realtime=args.realtime)
+    deployment = Deployment(config, logs=Path(args.logs), round_timeout=args.round_timeout, realtime=args.realtime,
+                            live_port=args.live_port if args.live else None)
     try:
         with deployment:
+            if deployment.live is not None:
+                print(f"mrta run: Foxglove live view on ws://127.0.0.1:{deployment.live.port} "
+                      "(open it in Foxglove: topics /map/hubs and /map/run)", file=sys.stderr)
             results = [episode_result(m) for m in deployment.results(progress)]
     except DeployError as e:
         print(f"mrta run: error: {e}", file=sys.stderr)
@@ -169,6 +143,92 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0
     results_table(out)
     print(f"  {'recording':<24}{out['mcap']}")
+    return 0
+
+
+def _recording(path: str):
+    from comms.recording import read
+
+    if not Path(path).is_file():
+        raise ConfigError(f"{path} does not exist")
+    rec = read(path)
+    if rec.info() is None:
+        raise ConfigError(f"{path} is not a run recording (no RunInfo message among its {len(rec.messages)})")
+    return rec
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from comms.analysis import analyze
+
+    rec = _recording(args.mcap)
+    out = analyze(rec)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    note = out["recording"]
+    if not note["complete"]:
+        print(f"recording incomplete ({note['problem']}): recovered {note['messages']} messages, "
+              f"{note['unreadable']} record(s) unreadable")
+    if out["trials_recorded"]:
+        out.setdefault("wall_time_s", out["wall_time_per_trial_s"] * out["trials_recorded"])
+        results_table(out)
+    else:
+        print("no trial finished in this recording: per-hub figures below are partial")
+    print(f"  {'hub':<5}{'delivered':>10}{'dispatches':>11}{'wasted':>8}{'planning mean':>15}")
+    for h, v in out["hubs"].items():
+        print(f"  {h:<5}{v.get('delivered', 0):>10.0f}{v.get('dispatches', 0):>11.0f}"
+              f"{v.get('wasted_trips_reported', 0):>8.0f}{v['planning_mean_s'] * 1e6:>12.1f} us")
+    comm = out["communication"]
+    print(f"  hub-to-hub: {comm['hub_to_hub_messages']} messages, {comm['hub_to_hub_bytes']} bytes over "
+          f"{sum(1 for e in comm['by_edge'] if 'world' not in (e['from'], e['to']))} edges")
+    for kind, v in comm["by_kind"].items():
+        print(f"    {kind:<18}{v['messages']:>8} messages {v['bytes']:>10} bytes")
+    return 0
+
+
+def cmd_audit(args: argparse.Namespace) -> int:
+    from comms.audit import audit
+
+    report = audit(_recording(args.mcap))
+    if args.json:
+        print(json.dumps({"ok": report.ok, "divergence": report.divergence,
+                          "checks": [c.__dict__ for c in report.checks]}))
+    else:
+        for c in report.checks:
+            print(f"  {'ok  ' if c.ok else 'FAIL'} {c.name}" + (f": {c.detail}" if c.detail else ""))
+        if report.divergence:
+            print(f"first divergence: {report.divergence}")
+        print("audit passed" if report.ok else "audit FAILED")
+    return 0 if report.ok else 1
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from comms.acl import client_config, read_credentials
+    from comms.node import stop_on_signals
+    from comms.replay import replay
+
+    rec = _recording(args.mcap)
+    creds = read_credentials(args.credentials) if args.credentials else None
+    stop = stop_on_signals()
+    from comms.node import LINGER
+
+    with zenoh.open(zenoh.Config.from_json5(json.dumps(client_config(args.connect, creds)))) as session:
+        sent = replay(session, rec, speed=args.speed, topics=args.topics, stop=stop)
+        time.sleep(LINGER)  # as Node.close: let the last puts leave before the session closes
+    print(f"replayed {sent} messages", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from comms.plots import draw_map, draw_timeline
+
+    rec = _recording(args.mcap)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for path in (draw_map(rec, out, args.trial), draw_timeline(rec, out, args.trial)):
+        print(path)
     return 0
 
 
@@ -197,7 +257,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     wait_for = {r for r in args.wait_for.split(",") if r}
     return world_node.main(_role_args(args), args.run, config, stop_on_signals(), wait_for=wait_for,
                            start_timeout=args.start_timeout, round_timeout=args.round_timeout,
-                           realtime=args.realtime)
+                           realtime=args.realtime, viz=not args.no_viz)
 
 
 def cmd_hub(args: argparse.Namespace) -> int:
@@ -221,7 +281,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     from comms import recorder
     from comms.node import stop_on_signals
 
-    return recorder.main(_role_args(args), args.run, Path(args.out), stop_on_signals())
+    return recorder.main(_role_args(args), args.run, Path(args.out), stop_on_signals(),
+                         Path(args.router_config) if args.router_config else None)
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
@@ -297,6 +358,42 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from world.experiments.run import run_sweep
+    from world.experiments.sweep import load_sweep
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {args.out} is not a folder")
+    sweep = load_sweep(args.sweep)
+    label = sweep.name + (" (quick)" if args.quick else "")
+    done = run_sweep(sweep, out, quick=args.quick, workers=args.workers, progress=_progress(f"{label} trials"))
+    if args.json:
+        print(json.dumps(done.to_json()))
+        return 0
+    print(f"{label}: {done.cells} cells, {done.configurations} configurations: {done.run} run "
+          f"({done.trials_run} trials), {done.cached} cached; {done.wall_time_s:.1f} s")
+    if done.written:
+        print(f"  wrote {out / done.csv} ({done.rows} rows), " + ", ".join(str(out / f) for f in done.figures))
+    else:
+        print("  up to date: nothing written")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from world.experiments.report import write_report
+
+    folder = Path(args.dir)
+    if not folder.is_dir():
+        raise ConfigError(f"{args.dir} is not a folder")
+    path, claims = write_report(folder)
+    counts = {h: sum(c.holds == h for c in claims) for h in ("yes", "partly", "no")}
+    print(f"wrote {path}: {len(claims)} claims, {counts['yes']} hold, {counts['partly']} partly, {counts['no']} do not")
+    for c in claims:
+        print(f"  {c.holds:<7}{c.figure}: {c.claim}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mrta", description="Decentralized dynamic multi-robot task allocation: drones at hubs "
                 "deliver packages with time windows under stochastic travel times and communication limits.")
@@ -328,7 +425,44 @@ def parser() -> argparse.ArgumentParser:
                    help="pace ticks by the wall clock, one tick every SECONDS (default: lockstep, as fast as possible)")
     r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     r.add_argument("--per-package", action="store_true", dest="per_package", help="as for simulate")
+    r.add_argument("--live", action="store_true",
+                   help="serve the map (hubs, drones, packages) on a Foxglove WebSocket server during the run")
+    r.add_argument("--live-port", type=int, default=8765, dest="live_port", help="its port (default 8765; 0: any free)")
     r.set_defaults(func=cmd_run)
+
+    an = sub.add_parser("analyze", help="results, per-hub figures and communication cost from a recording",
+                        description="Everything from an MCAP recording alone: the run's results (as 'mrta run' "
+                        "printed them), deliveries, wasted trips, dispatches and planning time per hub, IBR rounds "
+                        "per tick, messages and bytes per message kind and per graph edge. A recording without "
+                        "footer (a crashed recorder) is recovered up to its first damaged record.")
+    an.add_argument("mcap", help="the recording")
+    an.add_argument("--json", action="store_true")
+    an.set_defaults(func=cmd_analyze)
+
+    au = sub.add_parser("audit", help="check that a recording follows from its configuration and decisions",
+                        description="Rebuild the world from the recorded configuration and seed, drive it with "
+                        "the hubs' recorded decisions and check every recorded report and result, and the "
+                        "invariants; exit 1 naming the first divergence.")
+    au.add_argument("mcap")
+    au.add_argument("--json", action="store_true")
+    au.set_defaults(func=cmd_audit)
+
+    rp = sub.add_parser("replay", help="publish a recording again on a Zenoh router at its recorded pace",
+                        description="Publish every recorded message again, under its key, in log-time order.")
+    rp.add_argument("mcap")
+    rp.add_argument("-e", "--connect", action="append", default=[], required=True, metavar="ENDPOINT")
+    rp.add_argument("--credentials", help="file holding 'user:password', if the router asks for one")
+    rp.add_argument("--speed", type=float, default=1.0, help="pace factor (2: twice as fast; 0: as fast as possible)")
+    rp.add_argument("--topics", help="only keys matching this glob, e.g. 'mrta/*/world/viz/*'")
+    rp.set_defaults(func=cmd_replay)
+
+    pt = sub.add_parser("plot", help="a map and a timeline of a recorded trial, as PNG",
+                        description="Draw the map (hubs and sensing circles, packages by outcome, flights) and "
+                        "the timeline (packages open, drones away, late packages) of one recorded trial.")
+    pt.add_argument("mcap")
+    pt.add_argument("--out", default=".", help="folder for the PNG files (default: here)")
+    pt.add_argument("--trial", type=int, default=0)
+    pt.set_defaults(func=cmd_plot)
 
     from comms.node import add_connection_flags
 
@@ -351,6 +485,8 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--start-timeout", type=float, default=60.0, dest="start_timeout")
     w.add_argument("--round-timeout", type=float, default=10.0, dest="round_timeout")
     w.add_argument("--realtime", type=float, metavar="SECONDS")
+    w.add_argument("--no-viz", action="store_true", dest="no_viz",
+                   help="do not publish the map topics (GeoJSON of hubs, drones and packages per tick)")
     w.set_defaults(func=cmd_world)
 
     h = sub.add_parser("hub", help="one hub process: plans for its own drones from what it hears",
@@ -372,6 +508,8 @@ def parser() -> argparse.ArgumentParser:
                          description="Subscribe to mrta/<run>/** and write every message to one MCAP file.")
     add_connection_flags(rec)
     rec.add_argument("--out", required=True, help="the MCAP file to write")
+    rec.add_argument("--router-config", dest="router_config",
+                     help="the router's configuration, kept in the recording (for 'mrta audit' to check the ACL)")
     rec.set_defaults(func=cmd_record)
 
     a = sub.add_parser("acl", help="print the router configuration with the ACL of a graph",
@@ -410,6 +548,25 @@ def parser() -> argparse.ArgumentParser:
                    help="instead: ticks per second of 'mrta run' (one trial each) against 'mrta simulate'")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    sw = sub.add_parser("sweep", help="run one of the paper's figures' sweeps: CSV, figure (PNG, SVG), cached per cell",
+                        description="Run every cell of a sweep file (trials over all cores), caching each finished "
+                        "cell so that an interrupted sweep resumes where it stopped; write OUT/<name>.csv (one row "
+                        "per cell and trial), the figure OUT/<name>.png and .svg, and OUT/<name>.sweep.json.")
+    sw.add_argument("sweep", metavar="FILE.toml", help="a sweep file, or a shipped sweep's name: fig3, fig4, fig5")
+    sw.add_argument("--out", required=True, metavar="DIR", help="folder for the results and the cache")
+    sw.add_argument("--quick", action="store_true",
+                    help="few trials and a shorter horizon (the sweep's [quick]), with its own cache and <name>-quick.* files")
+    sw.add_argument("--workers", type=int, help="processes for the trials (default: one per core)")
+    sw.add_argument("--json", action="store_true", help="print what was done as one JSON object")
+    sw.set_defaults(func=cmd_sweep)
+
+    rpt = sub.add_parser("report", help="the paper's claims against the sweeps in a folder, as Markdown",
+                         description="Write DIR/report.md from the sweeps found in DIR or its subfolders: each of the "
+                         "paper's claims with the measured figures and whether it holds, and paired comparisons "
+                         "on common random numbers (mean difference and 95%% interval).")
+    rpt.add_argument("dir", metavar="DIR", help="the --out folder of 'mrta sweep' (or a folder of such folders)")
+    rpt.set_defaults(func=cmd_report)
     return p
 
 

@@ -80,6 +80,7 @@ class Deployment:
     round_timeout: float = 10.0
     start_timeout: float = 60.0
     realtime: float | None = None
+    live_port: int | None = None  # serve the map topics on a Foxglove WebSocket server on this port
     run: str = field(default_factory=new_run_id)
     processes: dict[str, Process] = field(default_factory=dict)
 
@@ -117,7 +118,8 @@ class Deployment:
         router.follow()
         self.locator = router.wait_line("router: listening on", self.start_timeout).split()[-1]
 
-        recorder = self._spawn("recorder", ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap)])
+        recorder = self._spawn("recorder", ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
+                                            "--router-config", str(router_conf)])
         recorder.follow()
         for h in self.hubs:
             self._spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h)),
@@ -131,6 +133,12 @@ class Deployment:
                       "--start-timeout", str(self.start_timeout)]
         if self.realtime:
             world_args += ["--realtime", str(self.realtime)]
+        if self.live_port is not None:
+            # opened after every spawn: no fork once a Zenoh session exists in this process
+            from comms.live import LiveView
+
+            creds = acl.read_credentials(self.credentials[acl.WATCHER])
+            self.live = LiveView(acl.client_config([self.locator], creds), self.keys, self.live_port)
         self._spawn(acl.WORLD, world_args)
 
     def results(self, on_progress=None) -> list[wire.ResultsMsg]:
@@ -153,8 +161,13 @@ class Deployment:
                               f"trial(s) (see {world.log}): {world.tail()}")
         return out
 
+    live = None
+
     def stop(self) -> None:
         """Stop every process: hubs, planner and world first, then the recorder, then the router."""
+        if self.live is not None:
+            self.live.close()
+            self.live = None
         order = [r for r in self.processes if r not in (acl.RECORDER, "router")] + [acl.RECORDER, "router"]
         for group in (order[:-2], order[-2:-1], order[-1:]):
             procs = [self.processes[r] for r in group if r in self.processes]

@@ -13,6 +13,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -22,7 +23,8 @@ import zenoh
 from comms.acl import client_config, read_credentials
 from comms.wire import Keys, Rejected, Wire, decode, schema_name
 
-LOG_REJECTIONS = 20  # rejections logged in full per process; the rest only counted
+LOG_REJECTIONS = 20
+LINGER = 0.3  # seconds a session stays open after its last put  # rejections logged in full per process; the rest only counted
 
 
 def add_connection_flags(p: argparse.ArgumentParser) -> None:
@@ -104,6 +106,9 @@ class Node:
                 for r in self.session.liveliness().get(self.keys.alive_all, timeout=timeout) if r.ok}
 
     def close(self) -> None:
+        # Closing a session drops what still sits in its transmission queue (seen with a burst of
+        # large messages just before close): give the last puts time to leave.
+        time.sleep(LINGER)
         for sub in self._subscribers:
             sub.undeclare()
         self._subscribers.clear()

@@ -25,7 +25,7 @@ from comms.acl import RECORDER
 from comms.node import Node
 
 CHUNK_SIZE = 64 * 1024
-RAW = "application/octet-stream"
+RAW = wire.RAW
 
 
 class McapSink:
@@ -40,6 +40,9 @@ class McapSink:
         self._channels: dict[tuple[str, str], int] = {}
         self.written = 0
 
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
+
     def _channel(self, key: str, schema: str) -> int:
         channel = self._channels.get((key, schema))
         if channel is None:
@@ -48,7 +51,7 @@ class McapSink:
             else:
                 schema_id = self._schemas.get(schema)
                 if schema_id is None:
-                    data = json.dumps(wire.MODELS[schema].model_json_schema()).encode()
+                    data = json.dumps(wire.MODELS[schema].model_json_schema() | {"title": schema}).encode()
                     schema_id = self._schemas[schema] = self._writer.register_schema(schema, "jsonschema", data)
                 encoding = "json"
             channel = self._channels[(key, schema)] = self._writer.register_channel(
@@ -70,10 +73,12 @@ def _publish_ns(sample: zenoh.Sample, fallback: int) -> int:
     return ts.get_time_as_ntp64().as_nanos() if ts is not None else fallback
 
 
-def main(conf: dict, run: str, out: Path, stop, metadata: dict[str, str] | None = None) -> int:
+def main(conf, run: str, out: Path, stop, router_config: Path | None = None) -> int:
     node = Node(conf, wire.Keys(run), RECORDER)
     out.parent.mkdir(parents=True, exist_ok=True)
-    sink = McapSink(out, {"run": run, **(metadata or {})})
+    sink = McapSink(out, {"run": run})
+    if router_config is not None:
+        sink.metadata("mrta.router", {"config": router_config.read_text()})
     pending: queue.Queue = queue.Queue()
 
     def receive(sample: zenoh.Sample) -> None:

@@ -14,6 +14,8 @@ key                             publisher          who may hear it (router ACL)
 ``P/world/round``               world              every hub
 ``P/world/commit``              world              every hub, the planner
 ``P/world/results``             world              the recorder (and ``mrta run``)
+``P/world/info``                world              the recorder (configuration, hubs, graph)
+``P/world/viz/{hubs,map}``      world              the recorder, ``mrta run --live`` (GeoJSON)
 ``P/hub/<h>/status``            hub h              hubs observing h, the world
 ``P/hub/<h>/proposal``          hub h              hubs observing h, the world
 ``P/hub/<h>/sensed``            hub h              the planner (global-view policies only)
@@ -26,7 +28,7 @@ The recorder hears everything and publishes nothing.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -34,6 +36,8 @@ from comms import messages as m
 from world.tasks import Task
 
 PREFIX = "mrta"
+RAW = "application/octet-stream"
+"""How a recording labels a message that failed validation (kept raw, never hidden)."""
 MAX_PAYLOAD = 1 << 20
 """Largest payload a process accepts (bytes); anything larger is rejected unread."""
 
@@ -43,6 +47,7 @@ HubId = Annotated[int, Field(ge=1)]
 
 class Wire(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
+    SCHEMA: ClassVar[str | None] = None  # the schema name on the wire, if not the class name
 
 
 class TaskMsg(Wire):
@@ -179,10 +184,27 @@ class ResultsMsg(Wire):
     wall_time: Annotated[float, Field(ge=0.0)]
 
 
+class RunInfo(Wire):
+    """What a recording needs to be understood without the code that made it: the configuration
+    (JSON of SimulationConfig), the hubs' positions and the communication graph."""
+
+    run: str
+    config: str
+    hubs: tuple[tuple[float, float], ...]
+    edges: tuple[tuple[HubId, HubId], ...]
+
+
+class GeoJSON(Wire):
+    """Foxglove's ``foxglove.GeoJSON`` (a GeoJSON document as a string), for its Map panel."""
+
+    SCHEMA: ClassVar[str] = "foxglove.GeoJSON"
+    geojson: str
+
+
 MODELS: dict[str, type[Wire]] = {
-    cls.__name__: cls
+    cls.SCHEMA or cls.__name__: cls
     for cls in (EpisodeStart, TickReportMsg, Sensed, HubStatusMsg, ProposalMsg, RoundMsg, CommitMsg, PlanMsg,
-                ResultsMsg)
+                ResultsMsg, RunInfo, GeoJSON)
 }
 
 
@@ -211,7 +233,7 @@ def decode(key: str, encoding: str, payload: bytes) -> Wire:
 
 
 def schema_name(msg: Wire) -> str:
-    return type(msg).__name__
+    return type(msg).SCHEMA or type(msg).__name__
 
 
 class Keys:
@@ -228,6 +250,10 @@ class Keys:
         self.round = f"{p}/world/round"
         self.commit = f"{p}/world/commit"
         self.results = f"{p}/world/results"
+        self.info = f"{p}/world/info"
+        self.viz_hubs = f"{p}/world/viz/hubs"
+        self.viz_map = f"{p}/world/viz/map"
+        self.viz_all = f"{p}/world/viz/**"
         self.hubs_all = f"{p}/hub/**"
         self.alive_all = f"{p}/alive/*"
 

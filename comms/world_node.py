@@ -9,6 +9,7 @@ In realtime mode ticks are also paced by the wall clock.
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import sys
@@ -21,6 +22,7 @@ from comms.messages import Commit, Proposal, TickReport
 from comms.node import Node
 from world.clock import run_world
 from world.config import SimulationConfig
+from world.viz import hubs_geojson, tick_geojson
 from world.world import EpisodeResult, PackageOutcome
 
 
@@ -115,7 +117,8 @@ def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
 
 
 def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[str] = frozenset(),
-         start_timeout: float = 60.0, round_timeout: float = 10.0, realtime: float | None = None) -> int:
+         start_timeout: float = 60.0, round_timeout: float = 10.0, realtime: float | None = None,
+         viz: bool = True) -> int:
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
     node = Node(conf, wire.Keys(run), WORLD)
     hubs = list(range(1, config.depots + 1))
@@ -130,14 +133,26 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
         node.subscribe(node.keys.hubs_all, receive)
         node.announce()
         max_rounds = make_policy(config).max_rounds
+        scenario = setup.scenario(config)
+        node.publish(node.keys.info, wire.RunInfo(
+            run=run, config=config.model_dump_json(), hubs=tuple(map(tuple, scenario.hubs.tolist())),
+            edges=tuple(sorted(config.comm_graph().edges))))
+        if viz:
+            node.publish(node.keys.viz_hubs, wire.GeoJSON(geojson=json.dumps(
+                hubs_geojson(scenario.hubs, scenario.sensing_radius_km))))
         for trial in range(config.trials):
             transport = ZenohTransport(node, hubs, trial, round_timeout=round_timeout, stop=stop,
                                        realtime=realtime)
             world = setup.world(config, trial)
             node.publish(node.keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))
+
+            def on_tick(t: int, world=world, trial=trial) -> None:
+                if viz:
+                    node.publish(node.keys.viz_map, wire.GeoJSON(geojson=json.dumps(tick_geojson(world, t))))
+                print(f"tick {trial} {t}", flush=True)
+
             started = time.perf_counter()
-            result = run_world(world, transport, config.horizon, max_rounds,
-                               on_tick=lambda t: print(f"tick {trial} {t}", flush=True))
+            result = run_world(world, transport, config.horizon, max_rounds, on_tick=on_tick)
             result.wall_time = time.perf_counter() - started
             msg = results_msg(trial, result)
             node.publish(node.keys.results, msg)

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from comms import graphs
+from world.config import SimulationConfig
 from world.world import EpisodeResult
 
 
@@ -45,3 +47,34 @@ def paired_difference(a: list[float], b: list[float]) -> dict[str, float]:
     d = np.asarray(a, float) - np.asarray(b, float)
     m, s = mean_sem(d)
     return {"mean": m, "sem": s, "ci95_low": m - 1.96 * s, "ci95_high": m + 1.96 * s}
+
+
+def describe(config: SimulationConfig) -> dict[str, Any]:
+    """The configuration's headline, as every command's output starts."""
+    g = config.comm_graph()
+    return {
+        "policy": config.policy,
+        "graph": config.graph + (" (undirected)" if config.undirected else ""),
+        "gamma": graphs.gamma(g),
+        "depots": config.depots,
+        "drones": config.drones,
+        "trials": config.trials,
+        "seed": config.seed,
+        "p_new": config.p_new,
+        "window": config.window,
+        "horizon": config.horizon,
+        "conflict": config.conflict.value,
+        "init": config.initial_packages,
+    }
+
+
+def batch_output(config: SimulationConfig, results: list[EpisodeResult], wall: float) -> dict[str, Any]:
+    """What ``mrta simulate``, ``mrta run`` and ``mrta analyze`` print for a batch of trials."""
+    out = describe(config) | summarize(results)
+    rounds_mean, rounds_max = out.pop("rounds_mean"), out.pop("rounds_max")
+    is_ibr = config.policy == "ibr"
+    out["ibr_rounds_mean"] = rounds_mean if is_ibr else None
+    out["ibr_rounds_max"] = rounds_max if is_ibr else None
+    out["wall_time_per_trial_s"] = sum(r.wall_time for r in results) / len(results)
+    out["wall_time_s"] = wall
+    return out

@@ -38,6 +38,18 @@ def drone_hubs(drones: int, hubs: int) -> list[int]:
 
 
 @dataclass(frozen=True, slots=True)
+class Flight:
+    """A drone's trip: out at ``depart``, at the package at ``arrive``, away from it at ``leave``
+    (after waiting for the window), home at ``back``."""
+
+    task: int
+    depart: int
+    arrive: float
+    leave: float
+    back: float
+
+
+@dataclass(frozen=True, slots=True)
 class PackageOutcome:
     task: int
     delivered: bool
@@ -86,6 +98,7 @@ class World:
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
+        self.flights: dict[int, Flight] = {}  # each drone's last flight
         self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
         self._completed: dict[int, tuple[int, float]] = {}
         self._open: list[tuple[float, int]] = []  # (deadline, package) of revealed packages
@@ -177,10 +190,46 @@ class World:
             out = sample_one(counter_uniform(self._travel_key, pack(OUTBOUND, 0, drone, task_id)), mu, self._factor)
             back = sample_one(counter_uniform(self._travel_key, pack(RETURN, 0, drone, task_id)), mu, self._factor)
             heapq.heappush(self._events, (t + out, drone, task_id))
-            returns = t + max(out, task.start - t) + back
-            self._idle_from[drone] = max(t + 1, math.ceil(returns))
+            leaves = t + max(out, task.start - t)
+            self.flights[drone] = Flight(task_id, t, t + out, leaves, leaves + back)
+            self._idle_from[drone] = max(t + 1, math.ceil(leaves + back))
             self.dispatches += 1
         return refused
+
+    def drone_positions(self, time: float) -> np.ndarray:
+        """(n, 2) latitude, longitude of every drone at ``time``, flying straight lines at constant speed."""
+        hubs = self.scenario.hubs
+        pos = hubs[np.array(self.hub_of) - 1].copy()
+        for drone, f in self.flights.items():
+            if time >= f.back:
+                continue
+            home = hubs[self.hub_of[drone] - 1]
+            k = self.tasks[f.task]
+            there = np.array([k.lat, k.lon])
+            if time < f.arrive:
+                share = (time - f.depart) / (f.arrive - f.depart) if f.arrive > f.depart else 1.0
+                pos[drone] = home + max(share, 0.0) * (there - home)
+            elif time < f.leave:
+                pos[drone] = there
+            else:
+                share = (time - f.leave) / (f.back - f.leave) if f.back > f.leave else 1.0
+                pos[drone] = there + share * (home - there)
+        return pos
+
+    def package_states(self, t: int) -> list[tuple[Task, str]]:
+        """Every package revealed by t with its state: open, delivered or late."""
+        states = []
+        for k in self.tasks:
+            if k.reveal > t:
+                continue
+            done = self._completed.get(k.id)
+            if done is not None and done[1] <= t:
+                states.append((k, "delivered"))
+            elif k.deadline < t and done is None:
+                states.append((k, "late"))
+            else:
+                states.append((k, "open"))
+        return states
 
     def finish(self, horizon: int) -> EpisodeResult:
         """Resolve every arrival up to the horizon and account for every package."""

@@ -1,0 +1,47 @@
+"""Map-ready pictures of an episode as GeoJSON (what Foxglove's Map panel draws): hubs with their
+sensing circles, drones where they are, packages coloured by state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from world.scenario import EARTH_RADIUS_KM
+from world.world import World
+
+RECENT = 15.0
+"""Minutes an ended package stays on the map."""
+COLOURS = {"open": "#1f77b4", "delivered": "#2ca02c", "late": "#d62728", "hub": "#444444", "drone": "#ff7f0e"}
+
+
+def circle(lat: float, lon: float, radius_km: float, vertices: int = 48) -> list[list[float]]:
+    """A closed ring of [lon, lat] points (GeoJSON order) at ``radius_km`` around a point."""
+    dlat = math.degrees(radius_km / EARTH_RADIUS_KM)
+    dlon = dlat / math.cos(math.radians(lat))
+    ring = [[lon + dlon * math.cos(a), lat + dlat * math.sin(a)]
+            for a in np.linspace(0, 2 * math.pi, vertices, endpoint=False)]
+    return ring + [ring[0]]
+
+
+def _point(lat: float, lon: float, colour: str, **props) -> dict:
+    return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [round(lon, 5), round(lat, 5)]},
+            "properties": {**props, "style": {"color": colour}}}
+
+
+def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
+    features = []
+    for h, (lat, lon) in enumerate(hubs, 1):
+        features.append(_point(lat, lon, COLOURS["hub"], name=f"hub {h}"))
+        features.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [circle(lat, lon, radius_km)]},
+                         "properties": {"name": f"hub {h} sensing region", "style": {"color": COLOURS["hub"], "opacity": 0.2}}})
+    return {"type": "FeatureCollection", "features": features}
+
+
+def tick_geojson(world: World, t: int) -> dict:
+    """Drones, and packages open or ended in the last ``RECENT`` minutes, at step t."""
+    features = [_point(float(lat), float(lon), COLOURS["drone"], name=f"drone {d}", hub=world.hub_of[d])
+                for d, (lat, lon) in enumerate(world.drone_positions(float(t)))]
+    features += [_point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
+                 for k, state in world.package_states(t) if state == "open" or k.deadline >= t - RECENT]
+    return {"type": "FeatureCollection", "features": features}
