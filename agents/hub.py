@@ -42,7 +42,9 @@ class Hub:
         self._peer_proposals: dict[int, dict[tuple[int, int], Choices]] = {}  # t -> (hub, round) -> choices
         self._choice: dict[int, int] = {}
         self._cols: Columns | None = None
+        self._absent: frozenset[int] = frozenset()  # observed hubs out of this tick (dead or silent)
         self.last_round = 0  # the last round this hub took its turn in, this tick
+        self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
         """Take the tick's report; returns the status to publish to observers, if the policy reads
@@ -54,6 +56,9 @@ class Hub:
                 del book[stale]
         self._choice = {}
         self._book.add(report.new_tasks)
+        if report.attempted:
+            self._book.mark_attempted(report.attempted)
+        self._absent = frozenset(report.absent)
         self._cols = None
         self.last_round = 0
         if not self.policy.plans_for_peers:
@@ -66,18 +71,26 @@ class Hub:
 
     def on_proposal(self, proposal: Proposal) -> None:
         if proposal.hub in self.observed and proposal.t >= self.t:
-            self._peer_proposals.setdefault(proposal.t, {})[(proposal.hub, proposal.round)] = proposal.choices
+            # the first one counts (as for the world): a copy sent again, or a replay, changes nothing
+            self._peer_proposals.setdefault(proposal.t, {}).setdefault((proposal.hub, proposal.round), proposal.choices)
 
     def on_commit(self, commit: Commit) -> Choices:
         """The tick's decisions (every hub's last-round proposal) become past actions: their packages
         leave K' for good. Returns this hub's dispatches."""
-        mine = tuple(sorted(self._choice.items()))
+        mine = tuple(sorted(self._choice.items())) if commit.t == self.t else ()
         final = self._peer_proposals.get(commit.t, {})
+        applied = self.observed - set(commit.absent)
         self._book.mark_attempted(
             [task for _, task in mine]
-            + [task for g in self.observed for _, task in final.get((g, commit.rounds), ())]
+            + [task for g in applied for _, task in final.get((g, commit.rounds), ())]
         )
+        self.committed = max(self.committed, commit.t)
         return mine
+
+    def excuse(self, t: int, absent) -> None:
+        """Hubs that will not propose again this tick: no turn waits for them, none reads them."""
+        if t == self.t:
+            self._absent = self._absent | frozenset(absent)
 
     def _read(self, t: int, r: int) -> dict[int, tuple[int, int]]:
         """For each observed hub, which (hub, round) proposal this turn reads (absent: none yet)."""
@@ -85,7 +98,7 @@ class Hub:
         me = order.index(self.hub)
         before = set(order[:me])
         reads = {}
-        for g in self.observed:
+        for g in self.observed - self._absent:
             if g in before:
                 reads[g] = (g, r)
             elif r > 1:
@@ -99,7 +112,7 @@ class Hub:
             return False
         if not self._can_plan(t):
             return True  # its proposal is empty whatever the others chose: no need to wait for them
-        if self.policy.plans_for_peers and len(self._peer_idle.get(t, {})) < len(self.observed):
+        if self.policy.plans_for_peers and not (self.observed - self._absent) <= set(self._peer_idle.get(t, {})):
             return False
         proposals = self._peer_proposals.get(t, {})
         return all(key in proposals for key in self._read(t, r).values())
@@ -129,7 +142,7 @@ class Hub:
         pending_drones, pending = _NO_DRONES, np.zeros((0, k))
         if r == 1 and self.policy.plans_for_peers:
             order = self._schedule.hub_order(t, 1)
-            later = [h for h in order[order.index(self.hub) + 1:] if h in self.observed]
+            later = [h for h in order[order.index(self.hub) + 1:] if h in self.observed - self._absent]
             peer_idle = self._peer_idle.get(t, {})
             rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
             if rows:

@@ -55,7 +55,7 @@ def audit(rec: Recording) -> AuditReport:
     info = rec.info()
     keys = wire.Keys(info.run)
     ticks = {(m.trial, m.t, m.hub): (r, m) for r, m in rec.of(wire.TickReportMsg)}
-    commits = {(m.trial, m.t): m.rounds for _, m in rec.of(wire.CommitMsg)}
+    commits = {(m.trial, m.t): m for _, m in rec.of(wire.CommitMsg)}
     proposals = {(m.trial, m.t, m.hub, m.round): m for _, m in rec.of(wire.ProposalMsg)}
     results = {m.trial: (r, m) for r, m in rec.of(wire.ResultsMsg)}
     trials = sorted({m.trial for _, m in rec.of(wire.EpisodeStart)})
@@ -75,14 +75,20 @@ def audit(rec: Recording) -> AuditReport:
                     report.divergence = f"no report recorded for hub {r.hub} at trial {trial}, tick {t}"
                     return report
                 rec_msg, msg = found
-                if msg != wire.TickReportMsg.of(trial, r):
+                if msg.attempted:  # a resync after the hub came back: everything it senses now
+                    r = r._replace(new_tasks=world.open_visible(r.hub, t))
+                expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent, attempted=msg.attempted),
+                                                 previous=msg.previous)
+                if msg != expected:
                     report.divergence = (f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
-                                         f"but the world sends {wire.TickReportMsg.of(trial, r).model_dump_json()[:300]}")
+                                         f"but the world sends {expected.model_dump_json()[:300]}")
                     return report
                 sent[r.hub] |= {k.id for k in r.new_tasks}
-            rounds = commits[(trial, t)]
+            commit = commits[(trial, t)]
             for h in range(1, config.depots + 1):
-                p = proposals.get((trial, t, h, rounds))
+                if h in commit.absent:
+                    continue
+                p = proposals.get((trial, t, h, commit.rounds))
                 if p is None:
                     continue
                 for drone, task in p.choices:

@@ -122,8 +122,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         if show:
             show(trial * config.horizon + t + 1, total)
 
+    from comms.faults import load_plan
+
+    faults = load_plan(args.faults) if args.faults else None
+    if faults is not None:
+        try:
+            faults.check_hubs(config.depots)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
     deployment = Deployment(config, logs=Path(args.logs), round_timeout=args.round_timeout, realtime=args.realtime,
-                            live_port=args.live_port if args.live else None)
+                            live_port=args.live_port if args.live else None, faults=faults)
     try:
         with deployment:
             if deployment.live is not None:
@@ -136,6 +144,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = batch_output(config, results, time.perf_counter() - started)
     out["run"] = deployment.run
     out["mcap"] = str(deployment.mcap)
+    if faults is not None:
+        out["segments"] = [str(p) for p in deployment.segments]
     if args.per_package:
         out["outcomes"] = [[[o.task, o.delivered, o.drone] for o in r.outcomes] for r in results]
     if args.json:
@@ -281,8 +291,10 @@ def cmd_record(args: argparse.Namespace) -> int:
     from comms import recorder
     from comms.node import stop_on_signals
 
+    segment = ({"index": str(args.segment), "previous": args.previous or "", "gap": args.gap or ""}
+               if args.segment else None)
     return recorder.main(_role_args(args), args.run, Path(args.out), stop_on_signals(),
-                         Path(args.router_config) if args.router_config else None)
+                         Path(args.router_config) if args.router_config else None, segment)
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
@@ -425,6 +437,9 @@ def parser() -> argparse.ArgumentParser:
                    help="pace ticks by the wall clock, one tick every SECONDS (default: lockstep, as fast as possible)")
     r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     r.add_argument("--per-package", action="store_true", dest="per_package", help="as for simulate")
+    r.add_argument("--faults", metavar="FILE.toml",
+                   help="a fault plan: kill, stall or restart roles, delay, drop or cut a hub's link, at given ticks "
+                   "(see comms/faults.py and the README's 'Faults and what happens')")
     r.add_argument("--live", action="store_true",
                    help="serve the map (hubs, drones, packages) on a Foxglove WebSocket server during the run")
     r.add_argument("--live-port", type=int, default=8765, dest="live_port", help="its port (default 8765; 0: any free)")
@@ -510,6 +525,9 @@ def parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", required=True, help="the MCAP file to write")
     rec.add_argument("--router-config", dest="router_config",
                      help="the router's configuration, kept in the recording (for 'mrta audit' to check the ACL)")
+    rec.add_argument("--segment", type=int, default=0, help="this file continues a recording: its segment number")
+    rec.add_argument("--previous", help="with --segment: the previous segment's file name")
+    rec.add_argument("--gap", help="with --segment: what was not recorded, in words")
     rec.set_defaults(func=cmd_record)
 
     a = sub.add_parser("acl", help="print the router configuration with the ACL of a graph",

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from comms import acl, wire
+from comms.faultproxy import FaultProxy
+from comms.faults import FaultPlan
 from comms.wire import Keys
 from world.config import GLOBAL_VIEW_POLICIES, SimulationConfig
 
@@ -81,6 +83,7 @@ class Deployment:
     start_timeout: float = 60.0
     realtime: float | None = None
     live_port: int | None = None  # serve the map topics on a Foxglove WebSocket server on this port
+    faults: FaultPlan | None = None
     run: str = field(default_factory=new_run_id)
     processes: dict[str, Process] = field(default_factory=dict)
 
@@ -94,17 +97,21 @@ class Deployment:
 
     def _spawn(self, role: str, args: list[str]) -> Process:
         log = self.folder / f"{role}.log"
+        self._args[role] = args
         popen = subprocess.Popen(
-            [sys.executable, "-m", "comms.cli", *args], stdout=subprocess.PIPE, stderr=open(log, "w"),
+            [sys.executable, "-m", "comms.cli", *args], stdout=subprocess.PIPE, stderr=open(log, "a"),
             stdin=subprocess.DEVNULL, text=True, start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
         proc = self.processes[role] = Process(role, popen, log)
         return proc
 
-    def _connection(self, role: str) -> list[str]:
-        return ["--connect", self.locator, "--credentials", str(self.credentials[role]), "--run", self.run]
+    def _connection(self, role: str, via: str | None = None) -> list[str]:
+        return ["--connect", via or self.locator, "--credentials", str(self.credentials[role]), "--run", self.run]
 
     def start(self) -> None:
+        self._args: dict[str, list[str]] = {}
+        self.proxies: dict[int, FaultProxy] = {}
+        self.segments = [self.mcap]
         self.folder.mkdir(parents=True, exist_ok=True)
         self.credentials = acl.Credentials.generate(acl.roles(self.hubs, planner=self.planner)).write(
             self.folder / "credentials")
@@ -121,8 +128,12 @@ class Deployment:
         recorder = self._spawn("recorder", ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
                                             "--router-config", str(router_conf)])
         recorder.follow()
+        host, port = self.locator.split("/", 1)[1].rsplit(":", 1)
+        for h in sorted(self.faults.proxied_hubs()) if self.faults else ():
+            self.proxies[h] = FaultProxy((host, int(port))).start()
         for h in self.hubs:
-            self._spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h)),
+            via = self.proxies[h].endpoint if h in self.proxies else None
+            self._spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h), via),
                                           "--sim-config", str(settings)]).follow()
         if self.planner:
             self._spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)]).follow()
@@ -146,12 +157,17 @@ class Deployment:
         world = self.processes[acl.WORLD]
         out: list[wire.ResultsMsg] = []
 
+        injector = FaultInjector(self, self.faults) if self.faults else None
+
         def line(text: str) -> None:
             if text.startswith("{"):
                 out.append(wire.ResultsMsg.model_validate_json(text))
-            elif text.startswith("tick ") and on_progress is not None:
+            elif text.startswith("tick "):
                 _, trial, t = text.split()
-                on_progress(int(trial), int(t))
+                if injector is not None:
+                    injector.after_tick(int(trial) * self.config.horizon + int(t))
+                if on_progress is not None:
+                    on_progress(int(trial), int(t))
 
         world.follow(line)
         code = world.popen.wait()
@@ -168,6 +184,11 @@ class Deployment:
         if self.live is not None:
             self.live.close()
             self.live = None
+        for proxy in getattr(self, "proxies", {}).values():
+            proxy.stop()
+        for p in self.processes.values():
+            if p.popen.poll() is None:
+                p.popen.send_signal(signal.SIGCONT)  # a stalled process cannot handle SIGTERM
         order = [r for r in self.processes if r not in (acl.RECORDER, "router")] + [acl.RECORDER, "router"]
         for group in (order[:-2], order[-2:-1], order[-1:]):
             procs = [self.processes[r] for r in group if r in self.processes]
@@ -185,6 +206,12 @@ class Deployment:
                 if p.popen.stdout:
                     p.popen.stdout.close()
 
+    def respawn(self, role: str, args: list[str] | None = None) -> Process:
+        """Start a role again (after a fault), with the same arguments unless given others."""
+        proc = self._spawn(role, args or self._args[role])
+        proc.follow()
+        return proc
+
     def __enter__(self) -> Deployment:
         try:
             self.start()
@@ -195,3 +222,71 @@ class Deployment:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+class FaultInjector:
+    """Carries out a fault plan as the world's ticks go by (called after each tick it reports)."""
+
+    def __init__(self, deployment: Deployment, plan: FaultPlan) -> None:
+        self.d = deployment
+        self.pending = sorted(((f.at, "do", f) for f in plan.faults), key=lambda x: x[0])
+        self.log: list[str] = []
+
+    def after_tick(self, tick: int) -> None:
+        while self.pending and self.pending[0][0] <= tick + 1:
+            _, phase, fault = self.pending.pop(0)
+            getattr(self, f"_{phase}")(fault, tick + 1)
+            if phase == "do" and fault.until is not None:
+                self.pending.append((fault.until, "undo", fault))
+                self.pending.sort(key=lambda x: x[0])
+
+    def _note(self, text: str) -> None:
+        self.log.append(text)
+        print(f"mrta run: fault: {text}", file=sys.stderr, flush=True)
+
+    def _do(self, f, tick: int) -> None:
+        d = self.d
+        role = acl.hub_role(f.hub) if f.hub else None
+        self._note(f"{f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
+        if f.kind == "kill-hub":
+            d.processes[role].popen.kill()
+        elif f.kind == "stall-hub":
+            d.processes[role].popen.send_signal(signal.SIGSTOP)
+        elif f.kind == "restart-router":
+            router = d.processes["router"]
+            router.popen.kill()
+            router.popen.wait()
+            args = [a for a in d._args["router"] if a != "--listen"] + ["--listen", d.locator]
+            d.respawn("router", args).wait_line("router: listening on", d.start_timeout)
+        elif f.kind == "restart-recorder":
+            d.processes[acl.RECORDER].popen.kill()
+            if f.until is None:
+                self._restart_recorder(tick, tick)
+        elif f.kind == "delay-link":
+            d.proxies[f.hub].delay(f.delay_ms / 1000.0)
+        elif f.kind == "drop-link":
+            d.proxies[f.hub].blackhole()
+        elif f.kind == "cut-link":
+            d.proxies[f.hub].cut()
+
+    def _undo(self, f, tick: int) -> None:
+        d = self.d
+        self._note(f"end of {f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
+        if f.kind == "kill-hub":
+            d.respawn(acl.hub_role(f.hub))
+        elif f.kind == "stall-hub":
+            d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGCONT)
+        elif f.kind == "restart-recorder":
+            self._restart_recorder(f.at, tick)
+        elif f.kind in ("delay-link", "drop-link", "cut-link"):
+            d.proxies[f.hub].restore()
+
+    def _restart_recorder(self, killed_at: int, tick: int) -> None:
+        d = self.d
+        segment = d.logs / f"{d.run}.seg{len(d.segments)}.mcap"
+        args = list(d._args[acl.RECORDER])
+        args[args.index("--out") + 1] = str(segment)
+        args += ["--segment", str(len(d.segments)), "--previous", d.segments[-1].name,
+                 "--gap", f"recorder killed at tick {killed_at}, restarted at tick {tick}: messages in between are not recorded"]
+        d.segments.append(segment)
+        d.respawn(acl.RECORDER, args).wait_line("recorder: writing", d.start_timeout)

@@ -43,6 +43,8 @@ class TickReport(NamedTuple):
     new_tasks: tuple[Task, ...]
     arrivals: tuple[Arrival, ...]
     idle: tuple[int, ...]
+    absent: tuple[int, ...] = ()  # hubs not taking part in this tick (dead or silent)
+    attempted: tuple[int, ...] = ()  # on a resync: packages already attempted by the hub or its observed hubs
 
 
 class HubStatus(NamedTuple):
@@ -63,3 +65,4 @@ class Proposal(NamedTuple):
 class Commit(NamedTuple):
     t: int
     rounds: int
+    absent: tuple[int, ...] = ()  # hubs whose proposals were not applied

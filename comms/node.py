@@ -85,7 +85,10 @@ class Node:
             except Rejected as e:
                 self.reject(where, e.reason)
                 return
-            handler(where, msg)
+            try:
+                handler(where, msg)
+            except Exception as e:  # a message that breaks the handler must not stop the process
+                self.reject(where, f"handling failed: {type(e).__name__}: {e}")
 
         self._subscribers.append(
             self.session.declare_subscriber(key, receive, allowed_origin=zenoh.Locality.REMOTE))
@@ -109,6 +112,9 @@ class Node:
         # Closing a session drops what still sits in its transmission queue (seen with a burst of
         # large messages just before close): give the last puts time to leave.
         time.sleep(LINGER)
+        if self.rejected:
+            print(f"{self.role}: rejected {sum(self.rejected.values())} message(s): {dict(self.rejected)}",
+                  file=sys.stderr, flush=True)
         for sub in self._subscribers:
             sub.undeclare()
         self._subscribers.clear()

@@ -48,7 +48,4 @@ def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
                     del sensed[msg.t]
         return 0
     finally:
-        rejected = sum(node.rejected.values())
-        if rejected:
-            print(f"planner: rejected {rejected} message(s)", file=sys.stderr)
         node.close()

@@ -73,12 +73,16 @@ def _publish_ns(sample: zenoh.Sample, fallback: int) -> int:
     return ts.get_time_as_ntp64().as_nanos() if ts is not None else fallback
 
 
-def main(conf, run: str, out: Path, stop, router_config: Path | None = None) -> int:
+def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
+         segment: dict[str, str] | None = None) -> int:
+    """``segment``: for a recorder started again, its index, the previous segment and the gap."""
     node = Node(conf, wire.Keys(run), RECORDER)
     out.parent.mkdir(parents=True, exist_ok=True)
     sink = McapSink(out, {"run": run})
     if router_config is not None:
         sink.metadata("mrta.router", {"config": router_config.read_text()})
+    if segment:
+        sink.metadata("mrta.segment", segment)
     pending: queue.Queue = queue.Queue()
 
     def receive(sample: zenoh.Sample) -> None:

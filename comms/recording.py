@@ -12,7 +12,6 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -67,7 +66,7 @@ def read(path: str | Path) -> Recording:
                                  m.publish_time, m.data) for s, c, m in reader.iter_messages(log_time_order=False)]
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         return Recording(path, messages, metadata)
-    except (McapError, EOFError, ValueError, AssertionError, KeyError, OSError):
+    except Exception:  # any damage (the mcap reader raises many kinds): read it as a stream instead
         return _recover(path)
 
 
@@ -108,7 +107,7 @@ def _recover(path: Path) -> Recording:
                 take(record)
         except _Damaged as e:
             problem = f"damaged chunk: {e}"
-        except (McapError, EOFError, ValueError, AssertionError, KeyError, OSError) as e:
+        except Exception as e:  # the stream ends or breaks: keep what came before
             problem = f"file ends or breaks after {len(messages)} messages: {type(e).__name__}"
             unreadable += 1
     return Recording(path, messages, metadata, complete=False, unreadable=unreadable,

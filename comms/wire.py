@@ -77,30 +77,46 @@ class EpisodeStart(Wire):
     horizon: Annotated[int, Field(ge=1)]
 
 
+class CommitMsg(Wire):
+    trial: NonNegative
+    t: NonNegative
+    rounds: Annotated[int, Field(ge=1)]
+    absent: tuple[HubId, ...] = ()
+
+    def core(self) -> m.Commit:
+        return m.Commit(self.t, self.rounds, self.absent)
+
+
 class TickReportMsg(Wire):
+    """The world's report to one hub; it also carries the previous tick's commit, so that a hub that
+    missed that message (a router restart) still applies it, and the hubs out of this tick."""
+
     trial: NonNegative
     t: NonNegative
     hub: HubId
     new_tasks: tuple[TaskMsg, ...]
     arrivals: tuple[ArrivalMsg, ...]
     idle: tuple[NonNegative, ...]
+    absent: tuple[HubId, ...] = ()
+    attempted: tuple[NonNegative, ...] = ()
+    previous: CommitMsg | None = None
 
     def core(self) -> m.TickReport:
         return m.TickReport(
             self.t, self.hub, tuple(k.core() for k in self.new_tasks),
             tuple(m.Arrival(a.drone, a.task, a.time, m.ArrivalOutcome(a.outcome)) for a in self.arrivals),
-            self.idle,
+            self.idle, self.absent, self.attempted,
         )
 
     @classmethod
-    def of(cls, trial: int, r: m.TickReport) -> TickReportMsg:
+    def of(cls, trial: int, r: m.TickReport, previous: CommitMsg | None = None) -> TickReportMsg:
         return cls(
             trial=trial, t=r.t, hub=r.hub,
             new_tasks=tuple(TaskMsg(id=k.id, reveal=k.reveal, start=k.start, deadline=k.deadline, lat=k.lat,
                                     lon=k.lon, cell=k.cell) for k in r.new_tasks),
             arrivals=tuple(ArrivalMsg(drone=a.drone, task=a.task, time=a.time, outcome=a.outcome.value)
                            for a in r.arrivals),
-            idle=tuple(r.idle),
+            idle=tuple(r.idle), absent=tuple(r.absent), attempted=tuple(r.attempted), previous=previous,
         )
 
 
@@ -137,18 +153,12 @@ class ProposalMsg(Wire):
 
 
 class RoundMsg(Wire):
+    """Round r of tick t begins (or, repeated, the hubs out of the tick changed)."""
+
     trial: NonNegative
     t: NonNegative
-    round: Annotated[int, Field(ge=2)]
-
-
-class CommitMsg(Wire):
-    trial: NonNegative
-    t: NonNegative
-    rounds: Annotated[int, Field(ge=1)]
-
-    def core(self) -> m.Commit:
-        return m.Commit(self.t, self.rounds)
+    round: Annotated[int, Field(ge=1)]
+    absent: tuple[HubId, ...] = ()
 
 
 class PlanMsg(Wire):

@@ -196,6 +196,11 @@ class World:
             self.dispatches += 1
         return refused
 
+    def open_visible(self, hub: int, t: int) -> tuple[Task, ...]:
+        """Packages revealed by t, still open and not completed, in hub's region (what it senses now)."""
+        return tuple(k for k in self.tasks if k.reveal <= t and k.deadline >= t and self.visible[k.id, hub - 1]
+                     and k.id not in self._completed)
+
     def drone_positions(self, time: float) -> np.ndarray:
         """(n, 2) latitude, longitude of every drone at ``time``, flying straight lines at constant speed."""
         hubs = self.scenario.hubs

@@ -81,3 +81,37 @@ def test_router_config_is_complete_and_json():
     assert conf["mode"] == "router" and conf["scouting"]["multicast"]["enabled"] is False
     assert conf["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/tmp/users.txt"
     assert "planner" in text and json.loads(text) == conf
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+SCHEMAS = st.sampled_from(sorted(wire.MODELS) + ["Nope", ""])
+JSONISH = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                       lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=5),
+                       max_leaves=20)
+
+
+@settings(max_examples=400, deadline=None)
+@given(schema=SCHEMAS, payload=st.one_of(st.binary(max_size=200), JSONISH.map(lambda v: json.dumps(v).encode())))
+def test_decode_rejects_anything_malformed_and_never_raises_otherwise(schema, payload):
+    try:
+        msg = wire.decode("k", "application/json;" + schema, payload)
+    except wire.Rejected:
+        return
+    assert isinstance(msg, wire.MODELS[schema])
+    assert wire.decode("k", "application/json;" + schema, msg.model_dump_json().encode()) == msg
+
+
+@settings(max_examples=200, deadline=None)
+@given(t=st.integers(-5, 10**7), hub=st.integers(-3, 100), drone=st.integers(-3, 10**6), extra=st.booleans())
+def test_proposals_with_any_numbers_validate_or_are_rejected(t, hub, drone, extra):
+    body = {"trial": 0, "t": t, "round": 1, "hub": hub, "choices": [[drone, 1]], "changed": False, "planning_s": 0.0}
+    if extra:
+        body["x"] = 1
+    try:
+        msg = wire.decode("k", "application/json;ProposalMsg", json.dumps(body).encode())
+    except wire.Rejected:
+        assert extra or t < 0 or hub < 1 or drone < 0
+        return
+    assert not extra and msg.t == t and msg.hub == hub
