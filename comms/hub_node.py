@@ -8,7 +8,6 @@ reads has arrived. All messages are handled on the one subscriber thread, in arr
 
 from __future__ import annotations
 
-import sys
 
 from agents.hub import Hub
 from comms import setup, wire

@@ -9,7 +9,6 @@ packages in the hub's region and its idle drones), plans for the whole fleet wit
 from __future__ import annotations
 
 import queue
-import sys
 import time
 
 from comms import setup, wire

@@ -51,4 +51,6 @@ class TurnSchedule:
 
     def drone_order(self, t: int, r: int, drones) -> list[int]:
         """The order in which a hub's idle drones respond in round r of tick t."""
+        if len(drones) < 2:
+            return list(drones)
         return sorted(drones, key=lambda d: counter_uniform(self._key, pack(_DRONE_ORDER, r, d, t)))

@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agents.scoba import ScobaParams
 from comms import graphs
-from world.scenario import DEPOT_COUNTS, SENSING_RADIUS_KM, Conflict
+from world.scenario import SENSING_RADIUS_KM, Conflict
 from world.travel import Spread
 
 PolicyName = Literal["ibr", "edd", "hungarian", "scoba"]

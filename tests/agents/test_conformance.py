@@ -8,7 +8,6 @@ import pytest
 
 from agents.policy import IDLE, HubView, Policy
 from agents.registry import make_policy
-from comms import graphs
 from comms.local import run_episode
 from world.config import GLOBAL_VIEW_POLICIES, load
 from world.world import World

@@ -4,7 +4,6 @@ results as in-process, ACLs enforced by the router, and a complete MCAP record.
 Every test bounds its time, and the Deployment context stops every process even when a test fails."""
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -1,0 +1,72 @@
+"""Statistics over a sweep's rows: per cell, paired on common random numbers, the efficiency ratio."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from world.summary import mean_sem, paired_difference
+
+Row = dict[str, Any]
+CellId = tuple[str, str, str, str]  # panel, value, policy, graph
+
+
+def by_cell(table: list[Row]) -> dict[CellId, list[Row]]:
+    """Each cell's rows in trial order; cells in the table's order."""
+    out: dict[CellId, list[Row]] = {}
+    for r in table:
+        out.setdefault((r["panel"], r["value"], r["policy"], r["graph"]), []).append(r)
+    return {k: sorted(v, key=lambda r: r["trial"]) for k, v in out.items()}
+
+
+@dataclass(frozen=True)
+class CellStats:
+    trials: int
+    frac_late_mean: float
+    frac_late_sem: float
+    frac_late_std: float
+    step_time_mean_s: float  # over every planning step of every trial
+
+    @property
+    def ci95(self) -> float:
+        return 1.96 * self.frac_late_sem
+
+
+def cell_stats(cell_rows: list[Row]) -> CellStats:
+    frac = [r["frac_late"] for r in cell_rows]
+    mean, sem = mean_sem(frac)
+    steps = sum(r["planning_steps"] for r in cell_rows)
+    total = sum(r["step_time_total_s"] for r in cell_rows)
+    return CellStats(len(frac), mean, sem, float(np.std(frac, ddof=1)) if len(frac) > 1 else 0.0,
+                     total / steps if steps else math.nan)
+
+
+def paired(a: list[Row], b: list[Row], column: str = "frac_late") -> dict[str, float]:
+    """Mean of a - b over the trials both cells ran on the same seeds, with its 95 % interval."""
+    if [r["trial"] for r in a] != [r["trial"] for r in b] or {r["seed"] for r in a} != {r["seed"] for r in b}:
+        raise ValueError("paired cells must have run the same trials on the same seed")
+    return paired_difference([r[column] for r in a], [r[column] for r in b])
+
+
+@dataclass(frozen=True)
+class Ratio:
+    value: float
+    ci95_low: float
+    ci95_high: float
+    trials: int
+
+
+def efficiency_ratio(welfare: list[float], reference: list[float]) -> Ratio:
+    """Welfare summed over the trials under a graph, over the same sum under full communication on
+    the same seeds; the 95 % interval is the ratio estimator's (delta method, paired residuals
+    a_i - R b_i). Equal welfare trial by trial gives exactly 1 with a zero-width interval."""
+    a, b = np.asarray(welfare, float), np.asarray(reference, float)
+    if a.shape != b.shape or a.size == 0:
+        raise ValueError("the efficiency ratio needs the same trials under both graphs")
+    ratio = float(a.sum() / b.sum())
+    n = a.size
+    se = float(math.sqrt(((a - ratio * b) ** 2).sum() / (n - 1) / n) / b.mean()) if n > 1 else 0.0
+    return Ratio(ratio, ratio - 1.96 * se, ratio + 1.96 * se, n)

@@ -1,0 +1,221 @@
+"""A sweep: a base configuration and panels of varied parameters, expanded into cells.
+
+A cell is the configuration of one panel value under one policy and one graph, with the sweep's trials
+and seed; since trial i of every cell uses the same seed, cells that differ only in the policy or the
+graph face the same packages and the same would-be flight times (common random numbers). Every cell's
+configuration is validated by :class:`world.config.SimulationConfig` when the sweep is loaded, so a
+misspelt key or an unknown parameter fails before any work starts.
+
+Settings are layered: ``[base]``, then (for ``--quick``) ``[quick]``, then the panel's ``settings``,
+then the value's, then the sweep's axes: policy, graph, trials and seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from world.config import ConfigError, PolicyName, SimulationConfig, load
+
+POLICY_LABELS = {"ibr": "IBR", "edd": "EDD", "hungarian": "Hungarian", "scoba": "SCoBA"}  # as the paper writes them
+FigureKind = Literal["late-and-time", "late-boxes", "efficiency-ratio"]
+Scalar = bool | int | float | str
+# settings given by the sweep's own keys, never in a table of settings
+AXES = {"policy": "policies", "graph": "graphs", "trials": "trials", "seed": "seed"}
+SETTINGS = tuple(name for name in SimulationConfig.model_fields if name not in AXES)
+_NAME = r"^[A-Za-z0-9_.-]+$"
+
+
+class SweepError(ConfigError):
+    """A sweep file that cannot run; its message is one line for the user."""
+
+
+class Quick(BaseModel):
+    """What ``--quick`` changes: few trials and a shorter episode, for a fast look."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    trials: int = Field(3, ge=1)
+    horizon: int = Field(60, ge=1)
+    arrivals_until: int = Field(30, ge=0)
+
+
+class Panel(BaseModel):
+    """One panel of a figure: one parameter varied over its values.
+
+    A value is either a scalar for ``parameter`` (a setting's name) or a table of settings with a
+    ``label`` (``parameter`` then names the axis, e.g. ``fleet`` for depots and drones together).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    name: str = Field(pattern=_NAME)
+    title: str
+    parameter: str
+    values: list[Scalar | dict[str, Any]] = Field(min_length=1)
+    settings: dict[str, Any] = Field(default_factory=dict, description="applied to every value of the panel")
+    graphs: list[str] | None = Field(None, min_length=1, description="instead of the sweep's graphs")
+
+    @model_validator(mode="after")
+    def _values_name_settings(self) -> Panel:
+        for value in self.values:
+            if isinstance(value, dict):
+                if not isinstance(value.get("label"), str):
+                    raise ValueError(f"panel {self.name!r}: a table value needs a string 'label' (got {value!r})")
+            elif self.parameter not in SETTINGS + ("graph",):
+                raise ValueError(f"panel {self.name!r}: unknown parameter {self.parameter!r} "
+                                 f"(expected one of {', '.join(SETTINGS + ('graph',))})")
+        labels = [label for label, _ in self.points()]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"panel {self.name!r}: two values have the same label")
+        if self.parameter == "graph" and self.graphs is not None:
+            raise ValueError(f"panel {self.name!r} varies the graph: it cannot also list graphs")
+        return self
+
+    def points(self) -> list[tuple[str, dict[str, Any]]]:
+        """Each value's label and the settings it stands for, in the file's order."""
+        out = []
+        for value in self.values:
+            if isinstance(value, dict):
+                out.append((value["label"], {k: v for k, v in value.items() if k != "label"}))
+            else:
+                out.append((str(value), {self.parameter: value}))
+        return out
+
+
+@dataclass(frozen=True)
+class Cell:
+    panel: str
+    parameter: str
+    value: str
+    policy: str
+    graph: str
+    config: SimulationConfig
+
+    @property
+    def key(self) -> str:
+        return config_key(self.config)
+
+
+def config_key(config: SimulationConfig) -> str:
+    """A hash of everything that determines a batch of trials: equal keys, equal results."""
+    text = json.dumps(config.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class Sweep(BaseModel):
+    """A sweep file: the figure it draws, its axes and its panels."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    name: str = Field(pattern=_NAME)
+    title: str
+    figure: FigureKind
+    trials: int = Field(ge=1)
+    seed: int = Field(ge=0)
+    policies: list[PolicyName] = Field(min_length=1)
+    graphs: list[str] = Field(["complete"], min_length=1)
+    reference_graph: str | None = Field(None, description="the efficiency ratio's full-communication graph")
+    base: dict[str, Any] = Field(default_factory=dict, description="settings of every cell (as --config)")
+    quick: Quick = Quick()
+    panels: list[Panel] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _cells_are_valid(self) -> Sweep:
+        for where, table in [("[base]", self.base)] + [(f"panel {p.name!r} settings", p.settings) for p in self.panels]:
+            for key in table:
+                if key in AXES:
+                    raise ValueError(f"{where}: {key!r} is given by the sweep's {AXES[key]!r} key, not here")
+        for panel in self.panels:
+            for label, setting in panel.points():
+                for key in setting.keys() & AXES.keys() - {"graph"}:  # a value may name its graph
+                    raise ValueError(f"panel {panel.name!r}, value {label!r}: {key!r} is given by the sweep's "
+                                     f"{AXES[key]!r} key, not here")
+        if len({p.name for p in self.panels}) != len(self.panels):
+            raise ValueError("two panels have the same name")
+        if len(set(self.policies)) != len(self.policies):
+            raise ValueError("a policy is listed twice")
+        if self.figure == "efficiency-ratio" and self.reference_graph is None:
+            raise ValueError("an efficiency-ratio sweep needs a reference_graph (full communication)")
+        cells(self)
+        cells(self, quick=True)
+        return self
+
+    def graphs_of(self, panel: Panel, setting: dict[str, Any]) -> list[str]:
+        """The graphs a panel value runs under, the reference graph left out."""
+        return [setting["graph"]] if "graph" in setting else list(panel.graphs or self.graphs)
+
+    def points(self, panel: Panel) -> list[tuple[str, str]]:
+        """(value, graph) of every point of a panel, in the file's order."""
+        return [(label, g) for label, setting in panel.points() for g in self.graphs_of(panel, setting)]
+
+
+def cells(sweep: Sweep, quick: bool = False) -> list[Cell]:
+    """Every cell, panel by panel, value by value, policy by policy, graph by graph."""
+    out = []
+    base = dict(sweep.base) | (sweep.quick.model_dump(exclude={"trials"}) if quick else {})
+    trials = sweep.quick.trials if quick else sweep.trials
+    for panel in sweep.panels:
+        for label, setting in panel.points():
+            graphs = sweep.graphs_of(panel, setting)
+            if sweep.reference_graph is not None and sweep.reference_graph not in graphs:
+                graphs.append(sweep.reference_graph)
+            for policy in sweep.policies:
+                for graph in graphs:
+                    data = base | panel.settings | setting | {"policy": policy, "graph": graph, "trials": trials,
+                                                               "seed": sweep.seed}
+                    if policy != "scoba":
+                        # only SCoBA reads its parameters: without them the other policies' cells of a
+                        # scaling panel equal their cells elsewhere and share one cache entry
+                        data.pop("scoba", None)
+                    try:
+                        config = load(None, **data)
+                    except ConfigError as e:
+                        raise SweepError(f"panel {panel.name!r}, value {label!r}, {policy} on {graph}: {e}") from None
+                    out.append(Cell(panel.name, panel.parameter, label, policy, graph, config))
+    return out
+
+
+def shipped() -> dict[str, Path]:
+    """The sweep files shipped with the package, by name (fig3, fig4, fig5)."""
+    folder = resources.files(__package__).joinpath("sweeps")
+    return {p.name.removesuffix(".toml"): Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+
+
+def _one_line(err: ValidationError) -> str:
+    # a misspelt key also makes the right one missing: name the misspelling
+    first = min(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    where = ".".join(str(p) for p in first["loc"])
+    if first["type"] == "extra_forbidden":
+        return f"unknown key {where!r}"
+    if first["type"] == "missing":
+        return f"missing key {where!r}"
+    if first["type"] == "value_error":
+        return str(first["ctx"]["error"])
+    got = repr(first.get("input"))
+    return f"{where or 'sweep'}: {first['msg']} (got {got if len(got) <= 60 else got[:57] + '...'})"
+
+
+def load_sweep(spec: str) -> Sweep:
+    """A sweep from a TOML file's path or a shipped sweep's name."""
+    files = shipped()
+    path = Path(spec)
+    if not path.is_file():
+        if spec not in files:
+            raise SweepError(f"sweep file {spec} does not exist (shipped sweeps: {', '.join(sorted(files))})")
+        path = files[spec]
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"sweep file {path} is not valid TOML: {e}") from None
+    try:
+        return Sweep.model_validate(data)
+    except ValidationError as e:
+        raise SweepError(f"{path}: {_one_line(e)}") from None
