@@ -97,7 +97,7 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
     return 0
 
 
-def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: int = 1) -> dict:
+def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: int = 1, viz: bool = True) -> dict:
     """Ticks per second of ``mrta run`` in lockstep (the world's loop, start-up excluded), beside the
     same episodes in-process."""
     import tempfile
@@ -106,13 +106,13 @@ def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: in
     from comms.deploy import Deployment
 
     config = load(policy=policy, depots=depots, drones=drones, trials=trials)
-    with tempfile.TemporaryDirectory() as logs, Deployment(config, logs=Path(logs)) as d:
+    with tempfile.TemporaryDirectory() as logs, Deployment(config, logs=Path(logs), viz=viz) as d:
         deployed = d.results()
     local = [run_episode(config, trial) for trial in range(trials)]
     ticks = config.horizon * trials
     deploy_s = sum(r.wall_time for r in deployed)
     local_s = sum(r.wall_time for r in local)
-    return {"depots": depots, "drones": drones, "policy": policy, "ticks": ticks,
+    return {"depots": depots, "drones": drones, "policy": policy, "viz": viz, "ticks": ticks,
             "deploy_ticks_per_s": ticks / deploy_s, "simulate_ticks_per_s": ticks / local_s,
             "overhead_per_tick_s": (deploy_s - local_s) / ticks,
             "same_outcomes": all(a.outcomes == _outcomes(m) for a, m in zip(local, deployed))}
@@ -125,14 +125,16 @@ def _outcomes(msg):
 
 
 def deploy_main(policies: list[str] | None = None, as_json: bool = False, configs=CONFIGS) -> int:
-    rows = [measure_deployment(d, n, p) for d, n in configs for p in (policies or ["ibr"])]
+    rows = [measure_deployment(d, n, p, viz=viz) for d, n in configs for p in (policies or ["ibr"])
+            for viz in (True, False)]
     if as_json:
         print(json.dumps(rows))
         return 0
     print("mrta run in lockstep (router, recorder, world and one process per hub on loopback)")
-    print(f"{'config':<8}{'policy':<11}{'run ticks/s':>12}{'simulate ticks/s':>18}{'overhead/tick':>15}{'same':>6}")
+    print(f"{'config':<8}{'policy':<11}{'map topics':<12}{'run ticks/s':>12}{'simulate ticks/s':>18}"
+          f"{'overhead/tick':>15}{'same':>6}")
     for r in rows:
-        print(f"{r['depots']}/{r['drones']:<6}{r['policy']:<11}{r['deploy_ticks_per_s']:>12.0f}"
+        print(f"{r['depots']}/{r['drones']:<6}{r['policy']:<11}{'on' if r['viz'] else 'off':<12}{r['deploy_ticks_per_s']:>12.0f}"
               f"{r['simulate_ticks_per_s']:>18.0f}{r['overhead_per_tick_s'] * 1e3:>12.2f} ms"
               f"{'yes' if r['same_outcomes'] else 'NO':>6}")
     return 0

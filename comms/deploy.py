@@ -84,6 +84,7 @@ class Deployment:
     realtime: float | None = None
     live_port: int | None = None  # serve the map topics on a Foxglove WebSocket server on this port
     faults: FaultPlan | None = None
+    viz: bool = True  # the world publishes the map topics (GeoJSON per tick)
     run: str = field(default_factory=new_run_id)
     processes: dict[str, Process] = field(default_factory=dict)
 
@@ -144,6 +145,8 @@ class Deployment:
                       "--start-timeout", str(self.start_timeout)]
         if self.realtime:
             world_args += ["--realtime", str(self.realtime)]
+        if not self.viz:
+            world_args.append("--no-viz")
         if self.live_port is not None:
             # opened after every spawn: no fork once a Zenoh session exists in this process
             from comms.live import LiveView
