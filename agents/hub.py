@@ -124,7 +124,7 @@ class Hub:
 
     def _can_plan(self, t: int) -> bool:
         """Whether this hub has an idle drone and an available package this tick."""
-        return bool(self._idle) and len(self._columns(t).tasks) > 0
+        return bool(self._idle) and not self._book.empty and len(self._columns(t).tasks) > 0
 
     def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
         k = len(cols.tasks)

@@ -64,6 +64,11 @@ class TaskBook:
         self._inv = np.concatenate([self._inv, inverse_half_width(mu, self._spread)])[order]
         self._in_range = np.concatenate([self._in_range, in_range])[order]
 
+    @property
+    def empty(self) -> bool:
+        """No package known (open or not): nothing to plan, whatever the step."""
+        return not len(self._ids)
+
     def mark_attempted(self, tasks) -> None:
         tasks = set(tasks)
         self.attempted |= tasks
