@@ -119,7 +119,13 @@ class Hub:
 
     def _columns(self, t: int) -> Columns:
         if self._cols is None:
-            self._cols = self._book.columns(t)
+            cols = self._cols = self._book.columns(t)
+            k = len(cols.tasks)
+            # shared, read-only rows of this tick: a policy copies before it writes
+            self._own = (cols.p[None, :, self.hub - 1], cols.mu[None, :, self.hub - 1])
+            self._unclaimed = (np.zeros(k), np.ones(k))
+            for a in self._unclaimed:
+                a.flags.writeable = False
         return self._cols
 
     def _can_plan(self, t: int) -> bool:
@@ -128,17 +134,17 @@ class Hub:
 
     def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
         k = len(cols.tasks)
-        claim_best = np.zeros(k)
-        claim_fail = np.ones(k)
         proposals = self._peer_proposals.get(t, {})
-        for peer, key in self._read(t, r).items():
-            for _, task in proposals.get(key, ()):
-                c = cols.index.get(task)
-                if c is not None:
-                    p = cols.p[c, peer - 1]
-                    if p > claim_best[c]:
-                        claim_best[c] = p
-                    claim_fail[c] *= 1.0 - p
+        claims = [(peer, c) for peer, key in self._read(t, r).items() for _, task in proposals.get(key, ())
+                  if (c := cols.index.get(task)) is not None]
+        claim_best, claim_fail = self._unclaimed
+        if claims:
+            claim_best, claim_fail = np.zeros(k), np.ones(k)
+            for peer, c in claims:
+                p = cols.p[c, peer - 1]
+                if p > claim_best[c]:
+                    claim_best[c] = p
+                claim_fail[c] *= 1.0 - p
         pending_drones, pending = _NO_DRONES, np.zeros((0, k))
         if r == 1 and self.policy.plans_for_peers:
             order = self._schedule.hub_order(t, 1)
@@ -150,15 +156,17 @@ class Hub:
                 hubs = np.array([h - 1 for _, h in rows])
                 pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
         index = cols.index
+        n = len(drones)
+        p_rows, travel_rows = self._own if n == 1 else (np.repeat(a, n, axis=0) for a in self._own)
         return HubView(
             t=t,
             drones=np.array(drones),
-            hubs=np.full(len(drones), self.hub),
+            hubs=np.array([self.hub] * n),
             tasks=cols.tasks,
             starts=cols.starts,
             deadlines=cols.deadlines,
-            travel=np.repeat(cols.mu[None, :, self.hub - 1], len(drones), axis=0),
-            p=np.repeat(cols.p[None, :, self.hub - 1], len(drones), axis=0),
+            travel=travel_rows,
+            p=p_rows,
             current=np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones]),
             claim_best=claim_best,
             claim_fail=claim_fail,
