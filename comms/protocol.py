@@ -16,8 +16,6 @@ the order within each hub are uniformly random.
 
 from __future__ import annotations
 
-import functools
-
 import networkx as nx
 
 from world.streams import counter_uniform, pack
@@ -30,10 +28,16 @@ class TurnSchedule:
         self._hubs = sorted(graph.nodes)
         self._observes = {h: frozenset(graph.successors(h)) for h in self._hubs}
         self._key = key
+        self._phases: dict[tuple[int, int], tuple[tuple[int, ...], ...]] = {}
 
-    @functools.lru_cache(maxsize=64)
     def phases(self, t: int, r: int) -> tuple[tuple[int, ...], ...]:
         """The hubs' turns in round r of tick t, grouped into phases that may run at once."""
+        cached = self._phases.get((t, r))
+        if cached is None:
+            cached = self._phases[(t, r)] = self._group(t, r)
+        return cached
+
+    def _group(self, t: int, r: int) -> tuple[tuple[int, ...], ...]:
         order = sorted(self._hubs, key=lambda h: counter_uniform(self._key, pack(_HUB_ORDER, r, h, t)))
         phases: list[list[int]] = []
         for h in order:
