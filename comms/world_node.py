@@ -123,7 +123,10 @@ class ZenohTransport:
         elif any(not 0 <= d < len(self.hub_of) or self.hub_of[d] != msg.hub for d, _ in msg.choices):
             self.node.reject(key, f"proposal of hub {msg.hub} moves drones that are not its own")
         elif msg.t != self._t or msg.round > self._round:
-            self.node.reject(key, f"stale: proposal for tick {msg.t} round {msg.round} during tick {self._t}")
+            if msg.hub in self._silent:  # late, but alive: the loop lets it back in (resynced)
+                self._inbox.put(msg)
+            else:
+                self.node.reject(key, f"stale: proposal for tick {msg.t} round {msg.round} during tick {self._t}")
         else:
             self._inbox.put(msg)
 
@@ -190,6 +193,7 @@ class ZenohTransport:
                 continue
             last = time.monotonic()
             if msg.hub in self._silent:
+                self._note(f"hub {msg.hub} speaks again at tick {t}: resync")
                 self._silent.discard(msg.hub)
                 self._resync.add(msg.hub)
             if msg.t == t:

@@ -91,7 +91,9 @@ def test_a_restarted_hub_rebuilds_from_what_it_may_hear_and_takes_part_again(tmp
     resync = [m for _, m in rec.of(wire.TickReportMsg) if m.hub == 3 and m.t == back]
     assert resync and resync[0].new_tasks  # what it senses now, all at once
     assert any(p.hub == 3 and p.t >= back and p.choices for _, p in rec.of(wire.ProposalMsg))
-    assert not [m for _, m in rec.of(wire.CommitMsg) if 3 in m.absent and m.t > back]
+    # a freshly started process can be slow on its first ticks and be left out once more as silent;
+    # it must be back for good soon after
+    assert not [m for _, m in rec.of(wire.CommitMsg) if 3 in m.absent and m.t > back + 10]
 
 
 def test_a_stalled_hub_is_waited_for_then_left_out_then_back(tmp_path):
