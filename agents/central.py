@@ -8,11 +8,13 @@ under the complete graph; the drones respond in the same hub-blocked order the t
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from agents.infoset import TaskBook
 from agents.policy import IDLE, HubView, Policy
-from comms.messages import TickReport
+from comms.messages import Proposal, TickReport
 from comms.protocol import TurnSchedule
 from world.scenario import Scenario
 from world.travel import Spread
@@ -26,6 +28,16 @@ class CentralPlanner:
         self._book = TaskBook(scenario, spread)
         self._hub_of = hub_of
         self._k = scenario.n_hubs
+
+    def proposals(self, reports: list[TickReport]) -> list[Proposal]:
+        """The tick's plan as one proposal per hub; the fleet's whole planning time is booked on the
+        first hub, so that a step's time (the sum over hubs) is the planner's."""
+        started = time.perf_counter()
+        dispatches, _ = self.plan(reports)
+        planning = time.perf_counter() - started
+        t = reports[0].t
+        return [Proposal(t, 1, h, choices, False, planning if i == 0 else 0.0)
+                for i, (h, choices) in enumerate(sorted(dispatches.items()))]
 
     def plan(self, reports: list[TickReport]) -> tuple[dict[int, tuple[tuple[int, int], ...]], int]:
         """Every hub's dispatches for this tick, and the rounds used."""

@@ -17,11 +17,11 @@ from agents.central import CentralPlanner
 from agents.hub import Hub
 from agents.policy import Policy
 from agents.registry import make_policy
+from comms import setup
 from comms.messages import Commit, Proposal, TickReport
 from comms.protocol import TurnSchedule
-from world.config import SimulationConfig
-from comms import setup
 from world.clock import run_world
+from world.config import SimulationConfig
 from world.world import EpisodeResult, World
 
 
@@ -70,12 +70,7 @@ class PlannerInProcess:
         self._reports = reports
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        started = time.perf_counter()
-        dispatches, _ = self._planner.plan(self._reports)
-        planning = time.perf_counter() - started
-        # the planner's whole time is booked on the first hub: per step it is the fleet's planning time
-        return {h: Proposal(t, 1, h, choices, False, planning if i == 0 else 0.0)
-                for i, (h, choices) in enumerate(sorted(dispatches.items()))}
+        return {p.hub: p for p in self._planner.proposals(self._reports)}
 
     def next_round(self, t: int, r: int) -> None:
         pass
@@ -89,6 +84,7 @@ class Episode:
     """Everything fixed before the first tick of one trial."""
 
     config: SimulationConfig
+    trial: int
     world: World
     graph: nx.DiGraph
     schedule: TurnSchedule
@@ -96,19 +92,18 @@ class Episode:
     @classmethod
     def build(cls, config: SimulationConfig, trial: int) -> Episode:
         graph = config.comm_graph()
-        return cls(config, setup.world(config, trial), graph, setup.schedule(config, graph, trial))
+        return cls(config, trial, setup.world(config, trial), graph, setup.schedule(config, graph, trial))
 
     @functools.cached_property
     def policy(self) -> Policy:
         return make_policy(self.config)
 
     def hubs(self) -> dict[int, Hub]:
-        return {h: Hub(h, self.world.scenario, self.graph, self.policy, self.schedule, self.config.planner)
+        return {h: setup.hub(self.config, self.trial, h, graph=self.graph, policy=self.policy, turns=self.schedule)
                 for h in sorted(self.graph.nodes)}
 
     def planner(self) -> CentralPlanner:
-        return CentralPlanner(self.world.scenario, self.policy, self.schedule, self.config.planner,
-                              self.world.hub_of)
+        return setup.planner(self.config, self.trial, policy=self.policy, turns=self.schedule)
 
     def run(self, transport) -> EpisodeResult:
         started = time.perf_counter()

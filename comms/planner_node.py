@@ -9,7 +9,6 @@ packages in the hub's region and its idle drones), plans for the whole fleet wit
 from __future__ import annotations
 
 import queue
-import time
 
 from comms import setup, wire
 from comms.acl import PLANNER
@@ -38,12 +37,9 @@ def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
                 tick = sensed.setdefault(msg.t, {})
                 tick[msg.hub] = msg
                 if len(tick) == n_hubs:
-                    started = time.perf_counter()
-                    dispatches, _ = planner.plan([tick[h].core() for h in sorted(tick)])
-                    planning = time.perf_counter() - started
-                    for i, (h, choices) in enumerate(sorted(dispatches.items())):
-                        node.publish(node.keys.plan(h), wire.PlanMsg(
-                            trial=trial, t=msg.t, hub=h, choices=choices, planning_s=planning if i == 0 else 0.0))
+                    for p in planner.proposals([tick[h].core() for h in sorted(tick)]):
+                        node.publish(node.keys.plan(p.hub), wire.PlanMsg(
+                            trial=trial, t=p.t, hub=p.hub, choices=p.choices, planning_s=p.planning_s))
                     del sensed[msg.t]
         return 0
     finally:

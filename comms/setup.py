@@ -51,7 +51,8 @@ def hub(config: SimulationConfig, trial: int, h: int, *, graph: nx.DiGraph | Non
                turns or schedule(config, graph, trial), config.planner)
 
 
-def planner(config: SimulationConfig, trial: int, *, policy: Policy | None = None) -> CentralPlanner:
-    graph = config.comm_graph()
-    return CentralPlanner(scenario(config), policy or make_policy(config), schedule(config, graph, trial),
+def planner(config: SimulationConfig, trial: int, *, policy: Policy | None = None,
+            turns: TurnSchedule | None = None) -> CentralPlanner:
+    return CentralPlanner(scenario(config), policy or make_policy(config),
+                          turns or schedule(config, config.comm_graph(), trial),
                           config.planner, drone_hubs(config.drones, config.depots))
