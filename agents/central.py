@@ -16,6 +16,7 @@ from agents.infoset import TaskBook
 from agents.policy import IDLE, HubView, Policy
 from agents.schedule import TurnSchedule
 from agents.ties import TieRule
+from world.clock import settle
 from world.messages import Proposal, TickReport
 from world.scenario import Scenario
 from world.travel import Spread
@@ -49,13 +50,13 @@ class CentralPlanner:
         if not any(idle.values()):
             return {h: () for h in idle}, 1
         cols = self._book.columns(t)
+        k = len(cols.tasks)
         choice: dict[int, int] = {}
-        rounds = 0
-        for r in range(1, self.policy.max_rounds + 1):
-            rounds = r
+
+        def round_(r: int) -> bool:
+            nonlocal choice
             drones = [d for h in self._schedule.hub_order(t, r) for d in self._schedule.drone_order(t, r, idle[h])]
             hubs = np.array([self._hub_of[d] - 1 for d in drones], dtype=int)
-            k = len(cols.tasks)
             view = HubView(
                 t=t,
                 drones=np.array(drones, dtype=int),
@@ -75,8 +76,9 @@ class CentralPlanner:
             new = {d: int(cols.tasks[c]) for d, c in zip(drones, x) if c != IDLE}
             changed = new != choice
             choice = new
-            if not changed:
-                break
+            return changed
+
+        rounds = settle(round_, self.policy.max_rounds)
         self._book.mark_attempted(choice.values())
         per_hub: dict[int, list[tuple[int, int]]] = {h: [] for h in idle}
         for d, task in sorted(choice.items()):

@@ -51,10 +51,13 @@ class HubsInProcess:
         heard = {}
         for phase in self._schedule.phases(t, r):
             for proposal in [self._hubs[h].take_turn(t, r) for h in phase]:
-                heard[proposal.hub] = proposal
-                for hub in self._observers[proposal.hub]:
-                    hub.on_proposal(proposal)
+                heard[proposal.hub] = self._deliver(proposal)
         return heard
+
+    def _deliver(self, proposal: Proposal) -> Proposal:
+        for hub in self._observers[proposal.hub]:
+            hub.on_proposal(proposal)
+        return proposal
 
     def next_round(self, t: int, r: int) -> None:
         pass
@@ -64,27 +67,25 @@ class HubsInProcess:
             hub.on_commit(commit)
 
 
-class PlannerInProcess:
-    """Transport: one planner hears every hub's report and decides for the whole fleet, taking its
-    rounds itself: its answer is final (one round of the world's)."""
+class FleetInProcess(HubsInProcess):
+    """Transport of a global-view policy: the hubs are objects here as above, but each forwards its
+    report (what it senses, its idle drones) to the fleet planner and adopts the planner's decisions
+    for its own drones, as the hub and planner processes do on Zenoh. The planner takes its rounds
+    itself: its answer is final (one round of the world's)."""
 
-    rounds = 1
-
-    def __init__(self, planner: CentralPlanner) -> None:
+    def __init__(self, graph: nx.DiGraph, hubs: dict[int, Hub], schedule: TurnSchedule,
+                 planner: CentralPlanner) -> None:
+        super().__init__(graph, hubs, schedule)
         self._planner = planner
-        self._reports: list[TickReport] = []
+        self._sensed: list[TickReport] = []
 
     def send_reports(self, reports: list[TickReport]) -> None:
-        self._reports = reports
+        super().send_reports(reports)
+        self._sensed = sorted(reports, key=lambda report: report.hub)
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        return {p.hub: p for p in self._planner.proposals(self._reports)}
-
-    def next_round(self, t: int, r: int) -> None:
-        pass
-
-    def commit(self, commit: Commit) -> None:
-        pass
+        return {p.hub: self._deliver(self._hubs[p.hub].adopt(t, p.choices)._replace(planning_s=p.planning_s))
+                for p in self._planner.proposals(self._sensed)}
 
 
 @dataclass(frozen=True)
@@ -113,16 +114,18 @@ class Episode:
     def planner(self) -> CentralPlanner:
         return setup.planner(self.config, self.trial, policy=self.policy, turns=self.schedule)
 
-    def transport(self) -> HubsInProcess | PlannerInProcess:
-        """Each hub planning for itself from what the graph lets it hear (a policy that needs a global
-        view, SCoBA, plans for the whole fleet as one planner instead)."""
+    def transport(self) -> HubsInProcess:
+        """Each hub planning for itself from what the graph lets it hear (under a policy that needs a
+        global view, SCoBA, the hubs take the decisions of one fleet planner instead)."""
         if self.policy.global_view:
-            return PlannerInProcess(self.planner())
+            return FleetInProcess(self.graph, self.hubs(), self.schedule, self.planner())
         return HubsInProcess(self.graph, self.hubs(), self.schedule)
 
-    def run(self, transport, max_rounds: int | None = None) -> EpisodeResult:
+    def run(self, transport: HubsInProcess) -> EpisodeResult:
+        """The trial over ``transport``; a fleet planner's answer is final (one round of the world's)."""
         started = time.perf_counter()
-        result = run_world(self.world, transport, self.config.horizon, max_rounds or self.policy.max_rounds,
+        rounds = 1 if isinstance(transport, FleetInProcess) else self.policy.max_rounds
+        result = run_world(self.world, transport, self.config.horizon, rounds,
                            welfare=setup.step_welfare(self.config, self.world), comm=self.graph)
         result.wall_time = time.perf_counter() - started
         return result
@@ -131,15 +134,14 @@ class Episode:
 def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
     """One trial, each hub planning for itself (:meth:`Episode.transport`)."""
     episode = Episode.build(config, trial)
-    # the fleet planner iterates inside its one round
-    return episode.run(episode.transport(), max_rounds=1 if episode.policy.global_view else None)
+    return episode.run(episode.transport())
 
 
 def run_centralized_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
     """The same trial under one planner that senses what any hub senses and decides for every drone:
     the reference the decentralised hubs must reproduce."""
     episode = Episode.build(config, trial)
-    return episode.run(PlannerInProcess(episode.planner()), max_rounds=1)
+    return episode.run(FleetInProcess(episode.graph, episode.hubs(), episode.schedule, episode.planner()))
 
 
 def _run_one(args: tuple[SimulationConfig, int]) -> EpisodeResult:

@@ -32,6 +32,17 @@ class Transport(Protocol):
     def commit(self, commit: Commit) -> None: ...
 
 
+def settle(round_: Callable[[int], bool], max_rounds: int) -> int:
+    """Rounds r = 1, 2, ... of a tick, a new one only while the last changed some proposal (``round_(r)``
+    says whether it did), at most ``max_rounds``; the rounds used. The world's loop and the fleet
+    planner's rounds both end this way."""
+    r = 0
+    for r in range(1, max_rounds + 1):
+        if not round_(r):
+            break
+    return r
+
+
 def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
               on_tick: Callable[[int], None] | None = None, welfare: StepWelfare | None = None,
               comm: CommSchedule | None = None) -> EpisodeResult:
@@ -46,17 +57,18 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
             gammas.append(comm.gamma_at(t))
         transport.send_reports(reports)
         planning = 0.0
-        rounds = 0
         proposals: dict[int, Proposal] = {}
-        for r in range(1, max_rounds + 1):
+
+        def round_(r: int) -> bool:
+            nonlocal planning, proposals
             if r > 1:
                 transport.next_round(t, r)
             before = {h: p.choices for h, p in proposals.items()}
             proposals = transport.proposals(t, r)
             planning += sum(p.planning_s for p in proposals.values())
-            rounds = r
-            if all(p.choices == before.get(h, ()) for h, p in proposals.items()):
-                break
+            return any(p.choices != before.get(h, ()) for h, p in proposals.items())
+
+        rounds = settle(round_, max_rounds)
         idle = world.idle_drones(t) if welfare is not None else ()
         for h, proposal in sorted(proposals.items()):
             if proposal.choices:

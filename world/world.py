@@ -254,6 +254,12 @@ class World:
         return tuple(k for k in self.tasks if k.reveal <= t and k.deadline >= t and self.visible[k.id, hub - 1]
                      and k.id not in self._completed)
 
+    def resync(self, report: TickReport) -> TickReport:
+        """The report for a hub that comes back: every package it senses now, and those already
+        attempted by it or the hubs it observed at each dispatch (what it was allowed to know)."""
+        return report._replace(new_tasks=self.open_visible(report.hub, report.t),
+                               attempted=self.attempted_known(report.hub))
+
     def drone_positions(self, time: float) -> np.ndarray:
         """(n, 2) latitude, longitude of every drone at ``time``, flying straight lines at constant speed."""
         hubs = self.scenario.hubs

@@ -212,8 +212,7 @@ class ZenohTransport:
         for report in reports:
             h = report.hub
             if h in self._resync and h not in self.absent:
-                report = report._replace(new_tasks=self.world.open_visible(h, t),
-                                         attempted=self.world.attempted_known(h))
+                report = self.world.resync(report)
                 self._resync.discard(h)
             msgs.append(wire.TickReportMsg.of(self.trial, report._replace(absent=tuple(sorted(self.absent))),
                                               previous=self._previous))

@@ -1,10 +1,12 @@
 """``mrta audit``: does the recording follow from its own configuration and the hubs' decisions?
 
 The world is rebuilt from the recorded configuration and seed (its package stream and travel samples
-are pure functions of them) and driven with the hubs' recorded decisions (each hub's proposal of the
-round its tick was committed at). Every recorded report must then be what the world would have sent
-(same packages, same arrivals and outcomes, same idle drones), every recorded dispatch must be one the
-world allows (an idle drone of that hub, a revealed package in its region), and the recorded results
+are pure functions of them) and run by the clock loop every transport runs
+(:func:`world.clock.run_world`), over one more transport: the recorded decisions (the hubs' recorded
+proposals, played back round by round). Every recorded report must then be what the world would have
+sent (same packages, same arrivals and outcomes, same idle drones), the rounds of every tick must end
+where the recorded commit says, every recorded dispatch must be one the world allows (an idle drone of
+that hub, a revealed package in its region), and the recorded results (outcomes, dispatches, rounds)
 must be what the world accounts. The first divergence is named by its topic, log time, trial and tick.
 
 Invariants checked besides: every package ends exactly once; no drone is sent while away (so never on
@@ -23,11 +25,14 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 from agents import setup
-from agents.registry import spec
+from agents.registry import make_policy, spec
 from comms.bus import acl, wire
 from comms.bus.world_node import impossible, results_msg
-from comms.recording.read import Recording
-from world.world import drone_hubs
+from comms.recording.read import Recorded, Recording
+from world.clock import run_world
+from world.config import SimulationConfig
+from world.messages import Commit, Proposal, TickReport
+from world.world import EpisodeResult, World, drone_hubs
 
 
 @dataclass
@@ -50,8 +55,123 @@ class AuditReport:
         self.checks.append(Check(name, ok, detail))
 
 
-def _where(m, trial: int, t: int) -> str:
+def _where(m: Recorded, trial: int, t: int) -> str:
     return f"{m.topic} at log time {m.log_time} (trial {trial}, tick {t})"
+
+
+class Divergence(Exception):
+    """The first recorded message that does not follow from the configuration and the decisions."""
+
+
+class _Ended(Exception):
+    """The recording stops before the trial does (a run stopped early, a file cut short)."""
+
+
+@dataclass
+class Findings:
+    """What the invariants found, over all trials (the first few of each are reported)."""
+
+    illegal: list[str] = field(default_factory=list)  # dispatches outside a hub's action set
+    unknown: list[str] = field(default_factory=list)  # packages chosen by a hub that was never sent them
+    double: list[str] = field(default_factory=list)  # packages not ending exactly once, deliveries counted twice
+
+
+class RecordedRun:
+    """A recording's world-side messages, indexed by trial, tick, hub and round."""
+
+    def __init__(self, rec: Recording, config: SimulationConfig) -> None:
+        self.ticks = {(m.trial, m.t, m.hub): (r, m) for r, m in rec.of(wire.TickReportMsg)}
+        self.commits = {(m.trial, m.t): (r, m) for r, m in rec.of(wire.CommitMsg)}
+        hub_of = drone_hubs(config.drones, config.depots)
+        self.proposals: dict[tuple[int, int, int, int], wire.ProposalMsg] = {}
+        for _, m in rec.of(wire.ProposalMsg):  # the first the world could take, as the world does
+            if impossible(m, hub_of) is None:
+                self.proposals.setdefault((m.trial, m.t, m.hub, m.round), m)
+        self.results = {m.trial: (r, m) for r, m in rec.of(wire.ResultsMsg)}
+        self.trials = sorted({m.trial for _, m in rec.of(wire.EpisodeStart)})
+
+
+class RecordedDecisions:
+    """Transport of :func:`world.clock.run_world` whose hubs are a recording: every report the world
+    sends is checked against the recorded one, and the hubs' recorded proposals are played back
+    round by round; the rounds end by the world's own rule, and must end where the recorded commit
+    says. Hubs out of a tick are those the recording names (who was alive is not the model's to say)."""
+
+    def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings) -> None:
+        self._run = run
+        self._trial = trial
+        self._world = world
+        self._findings = findings
+        self._hubs = range(1, world.n_hubs + 1)
+        self._sent: dict[int, set[int]] = {h: set() for h in self._hubs}  # packages reported to each hub
+        self._absent: frozenset[int] = frozenset()  # out of the tick from its start
+        self._commit: tuple[Recorded, wire.CommitMsg] | None = None
+
+    def send_reports(self, reports: list[TickReport]) -> None:
+        trial, t = self._trial, reports[0].t
+        self._commit = self._run.commits.get((trial, t))
+        if self._commit is None:
+            if trial in self._run.results or t == 0:
+                raise Divergence(f"no commit recorded for trial {trial}, tick {t}")
+            raise _Ended
+        for r in reports:
+            found = self._run.ticks.get((trial, t, r.hub))
+            if found is None:
+                raise Divergence(f"no report recorded for hub {r.hub} at trial {trial}, tick {t}")
+            rec_msg, msg = found
+            expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
+            if msg != expected:  # a resync after the hub came back: everything it senses and may know now
+                r = self._world.resync(r)
+                expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
+            if msg != expected:
+                raise Divergence(f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
+                                 f"but the world sends {expected.model_dump_json()[:300]}")
+            self._sent[r.hub] |= {k.id for k in r.new_tasks}
+            self._absent = frozenset(msg.absent)
+
+    def proposals(self, t: int, r: int) -> dict[int, Proposal]:
+        assert self._commit is not None
+        commit = self._commit[1]
+        last = r == commit.rounds
+        absent = frozenset(commit.absent) if last else self._absent
+        heard = {h: p.core() for h in self._hubs
+                 if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
+        if last:  # the tick's dispatches
+            for h, p in heard.items():
+                for drone, task in p.choices:
+                    why = self._world.check_dispatch(h, drone, task, t)
+                    if why is not None:
+                        self._findings.illegal.append(f"trial {self._trial} tick {t} hub {h}: {why}")
+                    if task not in self._sent[h]:
+                        self._findings.unknown.append(
+                            f"trial {self._trial} tick {t}: hub {h} chose package {task} it was never sent")
+        return heard
+
+    def next_round(self, t: int, r: int) -> None:
+        pass
+
+    def commit(self, commit: Commit) -> None:
+        assert self._commit is not None
+        rec_msg, msg = self._commit
+        if commit.rounds != msg.rounds:
+            raise Divergence(f"{_where(rec_msg, self._trial, commit.t)}: recorded {msg.rounds} round(s), but the "
+                             f"recorded proposals end the rounds after {commit.rounds}")
+
+
+def _check_results(run: RecordedRun, trial: int, result: EpisodeResult, findings: Findings) -> None:
+    if trial not in run.results:
+        return
+    rec_msg, msg = run.results[trial]
+    mine = results_msg(trial, result)
+    if (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches, mine.rounds) != (
+            msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches, msg.rounds):
+        raise Divergence(f"{rec_msg.topic} at log time {rec_msg.log_time} (trial {trial}): "
+                         "the recorded results differ from the world's")
+    if sorted(o.task for o in msg.outcomes) != list(range(msg.packages)):
+        findings.double.append(f"trial {trial}: packages do not end exactly once")
+    delivered = [o.task for o in msg.outcomes if o.delivered]
+    if len(delivered) != len(set(delivered)) or len(delivered) != msg.delivered:
+        findings.double.append(f"trial {trial}: a delivery is counted twice")
 
 
 def audit(rec: Recording) -> AuditReport:
@@ -59,75 +179,25 @@ def audit(rec: Recording) -> AuditReport:
     config = rec.config()
     info = rec.info()
     keys = wire.Keys(info.run)
-    ticks = {(m.trial, m.t, m.hub): (r, m) for r, m in rec.of(wire.TickReportMsg)}
-    commits = {(m.trial, m.t): m for _, m in rec.of(wire.CommitMsg)}
-    hub_of = drone_hubs(config.drones, config.depots)
-    proposals: dict = {}
-    for _, m in rec.of(wire.ProposalMsg):  # the first the world could take, as the world does
-        if impossible(m, hub_of) is None:
-            proposals.setdefault((m.trial, m.t, m.hub, m.round), m)
-    results = {m.trial: (r, m) for r, m in rec.of(wire.ResultsMsg)}
-    trials = sorted({m.trial for _, m in rec.of(wire.EpisodeStart)})
-    unknown, illegal, double = [], [], []
-    for trial in trials:
+    run = RecordedRun(rec, config)
+    findings = Findings()
+    max_rounds = make_policy(config).max_rounds
+    for trial in run.trials:
         world = setup.world(config, trial)
-        sent: dict[int, set[int]] = {h: set() for h in range(1, config.depots + 1)}
-        for t in range(config.horizon):
-            expected = world.begin_tick(t)
-            if (trial, t) not in commits:
-                if trial in results or t == 0:
-                    report.divergence = f"no commit recorded for trial {trial}, tick {t}"
-                break
-            for r in expected:
-                found = ticks.get((trial, t, r.hub))
-                if found is None:
-                    report.divergence = f"no report recorded for hub {r.hub} at trial {trial}, tick {t}"
-                    return report
-                rec_msg, msg = found
-                expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
-                if msg != expected:  # a resync after the hub came back: everything it senses and may know now
-                    r = r._replace(new_tasks=world.open_visible(r.hub, t), attempted=world.attempted_known(r.hub))
-                    expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
-                if msg != expected:
-                    report.divergence = (f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
-                                         f"but the world sends {expected.model_dump_json()[:300]}")
-                    return report
-                sent[r.hub] |= {k.id for k in r.new_tasks}
-            commit = commits[(trial, t)]
-            for h in range(1, config.depots + 1):
-                if h in commit.absent:
-                    continue
-                p = proposals.get((trial, t, h, commit.rounds))
-                if p is None:
-                    continue
-                for drone, task in p.choices:
-                    why = world.check_dispatch(h, drone, task, t)
-                    if why is not None:
-                        illegal.append(f"trial {trial} tick {t} hub {h}: {why}")
-                    if task not in sent[h]:
-                        unknown.append(f"trial {trial} tick {t}: hub {h} chose package {task} it was never sent")
-                world.dispatch(t, h, p.choices)
-        else:
-            result = world.finish(config.horizon)
-            if trial in results:
-                rec_msg, msg = results[trial]
-                mine = results_msg(trial, result)
-                same = (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches) == (
-                    msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches)
-                if not same:
-                    report.divergence = f"{rec_msg.topic} (trial {trial}): the recorded results differ from the world's"
-                    return report
-                ids = [o.task for o in msg.outcomes]
-                if sorted(ids) != list(range(msg.packages)):
-                    double.append(f"trial {trial}: packages do not end exactly once")
-                delivered = [o.task for o in msg.outcomes if o.delivered]
-                if len(delivered) != len(set(delivered)) or len(delivered) != msg.delivered:
-                    double.append(f"trial {trial}: a delivery is counted twice")
+        try:
+            result = run_world(world, RecordedDecisions(run, trial, world, findings), config.horizon, max_rounds)
+            _check_results(run, trial, result, findings)
+        except _Ended:
+            continue
+        except Divergence as e:
+            report.divergence = str(e)
+            break
     report.add("every recorded report, dispatch and result follows from the configuration and decisions",
                report.divergence is None)
-    report.add("every package ends exactly once; no delivery counted twice", not double, "; ".join(double[:3]))
-    report.add("no drone dispatched while away or outside its action set", not illegal, "; ".join(illegal[:3]))
-    report.add("every package a hub chose had been sent to it", not unknown, "; ".join(unknown[:3]))
+    for name, found in (("every package ends exactly once; no delivery counted twice", findings.double),
+                        ("no drone dispatched while away or outside its action set", findings.illegal),
+                        ("every package a hub chose had been sent to it", findings.unknown)):
+        report.add(name, not found, "; ".join(found[:3]))
     misplaced = rec.misplaced()  # left out of everything above (Recording.of reads only what a key carries)
     report.add("every message travels on a key that carries its kind", not misplaced,
                "; ".join(f"{m.topic} at log time {m.log_time}: {why}" for m, why in misplaced))
