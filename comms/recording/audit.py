@@ -134,7 +134,8 @@ class RecordedDecisions:
         commit = self._commit[1]
         last = r == commit.rounds
         absent = frozenset(commit.absent) if last else self._absent
-        heard = {h: p.core() for h in self._hubs
+        # a hub's planning time is its own word, which the world bounds by what it measured: not replayed
+        heard = {h: p.core()._replace(planning_s=0.0) for h in self._hubs
                  if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches
             for h, p in heard.items():
