@@ -7,6 +7,7 @@ cluster is asked for (the ``cluster`` extra).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -87,11 +88,13 @@ class DaskCluster:
         if address == LOCAL:
             self.name = "dask LocalCluster"
             # loopback only; the scheduler's HTTP server (health, metrics) on a free port, not 8787;
-            # the workers take the configuration in force when their nannies are made
+            # the workers take the configuration in force when their nannies are made; warnings about
+            # their own life cycle (slow to stop, tasks cancelled by Ctrl-C) are not the user's business
             with dask.config.set(QUIET_WORKER):
                 self._local = distributed.LocalCluster(
                     n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                    host="127.0.0.1", dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                    silence_logs=logging.ERROR)
             address = self._local.scheduler_address
         else:
             self.name = f"dask {address}"
