@@ -15,15 +15,24 @@ serialises them. A tick t runs:
    marks as attempted comes from the world, never from a peer's proposal.
 
 Hubs never forward packages: a hub knows only what it senses, and the decisions of those it observes.
-Messages are named tuples: immutable, and cheap to make on the planning hot path.
+Messages are named tuples: immutable, and cheap to make on the planning hot path. Their annotations
+are the one definition of each message: the Zenoh deployment's wire models (:mod:`comms.bus.wire`)
+are made from them, bounds included (the bounds say what content is possible; nothing checks them
+in-process, a receiver checks them on what comes off the wire).
 """
 
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
-from world.tasks import Task
+from pydantic import Field
+
+from world.tasks import NonNegative, Task
+
+HubId = Annotated[int, Field(ge=1)]  # hubs are numbered from 1
+Round = Annotated[int, Field(ge=1)]  # rounds of a tick are numbered from 1
+Seconds = Annotated[float, Field(ge=0.0)]
 
 
 class ArrivalOutcome(str, enum.Enum):
@@ -33,40 +42,40 @@ class ArrivalOutcome(str, enum.Enum):
 
 
 class Arrival(NamedTuple):
-    drone: int
-    task: int
+    drone: NonNegative
+    task: NonNegative
     time: float
     outcome: ArrivalOutcome
 
 
 class TickReport(NamedTuple):
-    t: int
-    hub: int
+    t: NonNegative
+    hub: HubId
     new_tasks: tuple[Task, ...]
     arrivals: tuple[Arrival, ...]
-    idle: tuple[int, ...]
-    absent: tuple[int, ...] = ()  # hubs not taking part in this tick (dead or silent)
+    idle: tuple[NonNegative, ...]
+    absent: tuple[HubId, ...] = ()  # hubs not taking part in this tick (dead or silent)
     # packages the world dispatched drones to at t-1 from this hub or a hub it observes (on a resync:
     # every one so far)
-    attempted: tuple[int, ...] = ()
+    attempted: tuple[NonNegative, ...] = ()
 
 
 class HubStatus(NamedTuple):
-    t: int
-    hub: int
-    idle: tuple[int, ...]
+    t: NonNegative
+    hub: HubId
+    idle: tuple[NonNegative, ...]
 
 
 class Proposal(NamedTuple):
-    t: int
-    round: int
-    hub: int
-    choices: tuple[tuple[int, int], ...]  # (drone, task) for the hub's idle drones that go
+    t: NonNegative
+    round: Round
+    hub: HubId
+    choices: tuple[tuple[NonNegative, NonNegative], ...]  # (drone, task) for the hub's idle drones that go
     changed: bool  # the hub's own statement; the world judges convergence from the choices themselves
-    planning_s: float = 0.0  # wall time of the hub's turn (the world bounds it by what it measured)
+    planning_s: Seconds = 0.0  # wall time of the hub's turn (the world bounds it by what it measured)
 
 
 class Commit(NamedTuple):
-    t: int
-    rounds: int
-    absent: tuple[int, ...] = ()  # hubs whose proposals were not applied
+    t: NonNegative
+    rounds: Round
+    absent: tuple[HubId, ...] = ()  # hubs whose proposals were not applied

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
 from world.scenario import Box, CityMap, city_map
+
+NonNegative = Annotated[int, Field(ge=0)]  # packages, drones and ticks are numbered from 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -14,13 +18,13 @@ class Task:
     """A package: revealed at ``reveal``, to be delivered at (lat, lon) within [start, deadline].
     ``cell`` is the location's nearest Halton point (where the travel-time matrix is read)."""
 
-    id: int
-    reveal: int
+    id: NonNegative
+    reveal: NonNegative
     start: float
     deadline: float
     lat: float
     lon: float
-    cell: int
+    cell: NonNegative
 
 
 def generate_tasks(

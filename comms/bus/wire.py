@@ -40,21 +40,37 @@ kind of statement.
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar, Literal
+import dataclasses
+import enum
+from collections.abc import Callable
+from typing import (
+    TYPE_CHECKING,
+    Annotated,
+    Any,
+    ClassVar,
+    Generic,
+    Literal,
+    NamedTuple,
+    Self,
+    TypeVar,
+    cast,
+    get_args,
+    get_origin,
+    get_type_hints,
+)
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from world import messages as m
-from world.tasks import Task
+from world.messages import HubId, Round, Seconds
+from world.tasks import NonNegative, Task
 
 PREFIX = "mrta"
 RAW = "application/octet-stream"
 """How a recording labels a message that failed validation (kept raw, never hidden)."""
 MAX_PAYLOAD = 1 << 20
 """Largest payload a process accepts (bytes); anything larger is rejected unread."""
-
-NonNegative = Annotated[int, Field(ge=0)]
-HubId = Annotated[int, Field(ge=1)]
+Positive = Annotated[int, Field(ge=1)]
 
 
 class Wire(BaseModel):
@@ -62,106 +78,156 @@ class Wire(BaseModel):
     SCHEMA: ClassVar[str | None] = None  # the schema name on the wire, if not the class name
 
 
-class TaskMsg(Wire):
-    id: NonNegative
-    reveal: NonNegative
-    start: float
-    deadline: float
-    lat: float
-    lon: float
-    cell: NonNegative
-
-    def core(self) -> Task:
-        return Task(self.id, self.reveal, self.start, self.deadline, self.lat, self.lon, self.cell)
+C = TypeVar("C")
+Convert = Callable[[Any], Any]
 
 
-class ArrivalMsg(Wire):
-    drone: NonNegative
-    task: NonNegative
-    time: float
-    outcome: Literal["delivered", "found-done", "too-late"]
+class Derived(Wire, Generic[C]):
+    """A wire model made from a message of :mod:`world.messages` by :func:`derived`: the core type is
+    the one definition of its fields, and the two convert into each other field by field."""
+
+    CORE: ClassVar[type]
+    TO_CORE: ClassVar[tuple[tuple[str, Convert | None], ...]] = ()
+    TO_WIRE: ClassVar[tuple[tuple[str, Convert | None], ...]] = ()
+
+    if TYPE_CHECKING:
+        def __getattr__(self, name: str) -> Any: ...  # the core type's fields, made at import
+
+    def core(self) -> C:
+        return self.CORE(*[getattr(self, name) if to is None else to(getattr(self, name))
+                           for name, to in self.TO_CORE])
+
+    @classmethod
+    def from_core(cls, core: C, **envelope: Any) -> Self:
+        return cls(**envelope, **{name: getattr(core, name) if to is None else to(getattr(core, name))
+                                  for name, to in cls.TO_WIRE})
+
+
+class InTrial(Derived[C]):
+    """A message of one trial: the core message with the trial it belongs to."""
+
+    trial: NonNegative
+
+    @classmethod
+    def of(cls, trial: int, core: C, **envelope: Any) -> Self:
+        return cls.from_core(core, trial=trial, **envelope)
+
+
+WIRE_OF: dict[type, type[Derived]] = {}
+"""The wire model of each core type made so far (a nested core type travels as its wire model)."""
+
+
+def _wire_type(hint: Any) -> Any:
+    """The wire's annotation for a core annotation: nested core types by their models, an enumeration
+    by its values (the wire carries the strings)."""
+    if hint in WIRE_OF:
+        return WIRE_OF[hint]
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        return Literal.__getitem__(tuple(e.value for e in hint))
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Annotated:
+        return Annotated[(_wire_type(args[0]), *hint.__metadata__)]
+    if origin is tuple:
+        return tuple.__class_getitem__(tuple(a if a is ... else _wire_type(a) for a in args))
+    return hint
+
+
+def _converters(hint: Any) -> tuple[Convert | None, Convert | None]:
+    """(wire value -> core value, core value -> wire value) for a core annotation; None: the same value."""
+    if hint in WIRE_OF:
+        model = WIRE_OF[hint]
+        return (lambda v: v.core()), model.from_core
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        return hint, (lambda v: v.value)
+    origin, args = get_origin(hint), get_args(hint)
+    if origin is Annotated:
+        return _converters(args[0])
+    if origin is tuple and len(args) == 2 and args[1] is ...:
+        to_core, to_wire = _converters(args[0])
+        if to_core is not None and to_wire is not None:
+            return (lambda v: tuple(map(to_core, v))), (lambda v: tuple(map(to_wire, v)))
+    elif origin is tuple and any(_converters(a) != (None, None) for a in args):
+        raise TypeError(f"no wire conversion for {hint}")
+    return None, None
+
+
+D = TypeVar("D", bound=Derived)
+
+
+def derived(core: type) -> Callable[[type[D]], type[D]]:
+    """Make the decorated class's wire model from the core message type ``core`` (a named tuple or a
+    dataclass): the fields of its base (the envelope: a trial), then the core type's fields in their
+    order with their annotations and bounds, then the fields the class declares. A field the core type
+    defaults to ``()`` may be left out on the wire (recordings made before it existed); every other
+    field must be stated, whatever its default in-process."""
+
+    def make(cls: type[D]) -> type[D]:
+        hints = get_type_hints(core, include_extras=True)
+        if dataclasses.is_dataclass(core):
+            names = [f.name for f in dataclasses.fields(core)]
+            defaults = {f.name: f.default for f in dataclasses.fields(core)}
+        else:
+            names, defaults = list(core._fields), core._field_defaults  # type: ignore[attr-defined]
+        base: type[Derived] = cls.__bases__[0]
+        own: dict[str, Any] = {name: (info.annotation, info) for name, info in cls.model_fields.items()
+               if name not in base.model_fields}
+        fields: dict[str, Any] = {name: (_wire_type(hints[name]), () if defaults.get(name, ...) == () else ...)
+                                  for name in names}
+        conversions = [(name, *_converters(hints[name])) for name in names]
+        model = create_model(
+            cls.__name__, __base__=base, __module__=cls.__module__, __qualname__=cls.__qualname__,
+            __doc__=cls.__doc__, __namespace__={
+                "CORE": core, "TO_CORE": tuple((name, to_core) for name, to_core, _ in conversions),
+                "TO_WIRE": tuple((name, to_wire) for name, _, to_wire in conversions)},
+            **fields, **own)
+        WIRE_OF[core] = model
+        return cast(type[D], model)
+
+    return make
+
+
+@derived(Task)
+class TaskMsg(Derived[Task]):
+    pass
+
+
+@derived(m.Arrival)
+class ArrivalMsg(Derived[m.Arrival]):
+    pass
 
 
 class EpisodeStart(Wire):
     """The world begins a trial: every process resets its state for it."""
 
     trial: NonNegative
-    horizon: Annotated[int, Field(ge=1)]
+    horizon: Positive
 
 
-class CommitMsg(Wire):
-    trial: NonNegative
-    t: NonNegative
-    rounds: Annotated[int, Field(ge=1)]
-    absent: tuple[HubId, ...] = ()
-
-    def core(self) -> m.Commit:
-        return m.Commit(self.t, self.rounds, self.absent)
+@derived(m.Commit)
+class CommitMsg(InTrial[m.Commit]):
+    pass
 
 
-class TickReportMsg(Wire):
+@derived(m.TickReport)
+class TickReportMsg(InTrial[m.TickReport]):
     """The world's report to one hub; it also carries the previous tick's commit, so that a hub that
     missed that message (a router restart) still applies it, and the hubs out of this tick."""
 
-    trial: NonNegative
-    t: NonNegative
-    hub: HubId
-    new_tasks: tuple[TaskMsg, ...]
-    arrivals: tuple[ArrivalMsg, ...]
-    idle: tuple[NonNegative, ...]
-    absent: tuple[HubId, ...] = ()
-    attempted: tuple[NonNegative, ...] = ()
     previous: CommitMsg | None = None
-
-    def core(self) -> m.TickReport:
-        return m.TickReport(
-            self.t, self.hub, tuple(k.core() for k in self.new_tasks),
-            tuple(m.Arrival(a.drone, a.task, a.time, m.ArrivalOutcome(a.outcome)) for a in self.arrivals),
-            self.idle, self.absent, self.attempted,
-        )
-
-    @classmethod
-    def of(cls, trial: int, r: m.TickReport, previous: CommitMsg | None = None) -> TickReportMsg:
-        return cls(
-            trial=trial, t=r.t, hub=r.hub,
-            new_tasks=tuple(TaskMsg(id=k.id, reveal=k.reveal, start=k.start, deadline=k.deadline, lat=k.lat,
-                                    lon=k.lon, cell=k.cell) for k in r.new_tasks),
-            arrivals=tuple(ArrivalMsg(drone=a.drone, task=a.task, time=a.time, outcome=a.outcome.value)
-                           for a in r.arrivals),
-            idle=tuple(r.idle), absent=tuple(r.absent), attempted=tuple(r.attempted), previous=previous,
-        )
 
 
 class Sensed(TickReportMsg):
     """A hub forwards what it senses to the fleet planner (global-view policies only)."""
 
 
-class HubStatusMsg(Wire):
-    trial: NonNegative
-    t: NonNegative
-    hub: HubId
-    idle: tuple[NonNegative, ...]
-
-    def core(self) -> m.HubStatus:
-        return m.HubStatus(self.t, self.hub, self.idle)
+@derived(m.HubStatus)
+class HubStatusMsg(InTrial[m.HubStatus]):
+    pass
 
 
-class ProposalMsg(Wire):
-    trial: NonNegative
-    t: NonNegative
-    round: Annotated[int, Field(ge=1)]
-    hub: HubId
-    choices: tuple[tuple[NonNegative, NonNegative], ...]
-    changed: bool
-    planning_s: Annotated[float, Field(ge=0.0)]
-
-    def core(self) -> m.Proposal:
-        return m.Proposal(self.t, self.round, self.hub, self.choices, self.changed, self.planning_s)
-
-    @classmethod
-    def of(cls, trial: int, p: m.Proposal) -> ProposalMsg:
-        return cls(trial=trial, t=p.t, round=p.round, hub=p.hub, choices=p.choices, changed=p.changed,
-                   planning_s=p.planning_s)
+@derived(m.Proposal)
+class ProposalMsg(InTrial[m.Proposal]):
+    pass
 
 
 class RoundMsg(Wire):
@@ -169,7 +235,7 @@ class RoundMsg(Wire):
 
     trial: NonNegative
     t: NonNegative
-    round: Annotated[int, Field(ge=1)]
+    round: Round
     absent: tuple[HubId, ...] = ()
 
 
@@ -180,7 +246,7 @@ class PlanMsg(Wire):
     t: NonNegative
     hub: HubId
     choices: tuple[tuple[NonNegative, NonNegative], ...]
-    planning_s: Annotated[float, Field(ge=0.0)]
+    planning_s: Seconds
 
 
 class OutcomeMsg(Wire):
@@ -201,10 +267,10 @@ class ResultsMsg(Wire):
     dispatches: NonNegative
     rejected: NonNegative
     outcomes: tuple[OutcomeMsg, ...]
-    step_times: tuple[Annotated[float, Field(ge=0.0)], ...]
-    rounds: tuple[Annotated[int, Field(ge=0)], ...]
-    wall_time: Annotated[float, Field(ge=0.0)]
-    gammas: tuple[Annotated[int, Field(ge=1)], ...] = ()  # gamma of the graph in force, per tick
+    step_times: tuple[Seconds, ...]
+    rounds: tuple[NonNegative, ...]
+    wall_time: Seconds
+    gammas: tuple[Positive, ...] = ()  # gamma of the graph in force, per tick
 
 
 class RunInfo(Wire):
@@ -224,7 +290,7 @@ class GraphChangeMsg(Wire):
     t: NonNegative
     period: NonNegative
     edges: tuple[tuple[HubId, HubId], ...]
-    gamma: Annotated[int, Field(ge=1)]
+    gamma: Positive
 
 
 class GeoJSON(Wire):
@@ -292,8 +358,19 @@ KINDS: dict[tuple[str, ...], type[Wire]] = {
 """The one kind each key of a run carries (under ``mrta/<run>/``)."""
 
 
+class Key(NamedTuple):
+    """A key of some run, parsed: ``path`` is the key below ``mrta/<run>/`` with a hub's number
+    replaced by :data:`HUB` (so ``KINDS.get(path)`` is the kind it carries), ``hub`` that number as
+    written, ``period`` the graph schedule's period a hub's key names (None: a fixed graph's key)."""
+
+    run: str
+    path: tuple[str, ...]
+    hub: str | None = None
+    period: int | None = None
+
+
 class Keys:
-    """The key expressions of one run."""
+    """The key expressions of one run; the one place that builds and parses keys."""
 
     def __init__(self, run: str) -> None:
         if not run or any(c in run for c in "/*$#?"):
@@ -311,7 +388,11 @@ class Keys:
         self.viz_hubs = f"{p}/world/viz/hubs"
         self.viz_map = f"{p}/world/viz/map"
         self.viz_all = f"{p}/world/viz/**"
+        self.world_all = f"{p}/world/**"
         self.hubs_all = f"{p}/hub/**"
+        self.status_any_period = f"{p}/hub/*/*/status"  # every hub's status key of every period
+        self.proposal_any_period = f"{p}/hub/*/*/proposal"
+        self.planner_all = f"{p}/planner/**"
         self.alive_all = f"{p}/alive/*"
 
     def tick(self, hub: int) -> str:
@@ -339,33 +420,47 @@ class Keys:
     def proposal_in(self, hub: int | str, period: int | str | None) -> str:
         return self.proposal(hub) if period is None else f"{self.prefix}/hub/p{period}/{hub}/proposal"
 
+    @staticmethod
+    def parse(key: str) -> Key | None:
+        """The parts of a key under ``mrta/<run>/`` (None: not such a key)."""
+        parts = key.split("/")
+        if len(parts) < 3 or parts[0] != PREFIX or not parts[1]:
+            return None
+        run, path = parts[1], tuple(parts[2:])
+        if len(path) == 4 and path[0] == "hub" and path[1][:1] == "p" and path[1][1:].isdecimal():
+            return Key(run, (path[0], HUB, path[3]), path[2], int(path[1][1:]))  # a period's key
+        if len(path) == 3 and path[0] == "hub":
+            return Key(run, (path[0], HUB, path[2]), path[1])
+        if len(path) == 3 and path[:2] in (("world", "tick"), ("planner", "to")):
+            return Key(run, (*path[:2], HUB), path[2])
+        return Key(run, path)
+
+    @staticmethod
+    def period_of(key: str) -> int | None:
+        """The period a hub's key names (None: a fixed graph's key, or no hub's key)."""
+        parsed = Keys.parse(key)
+        return parsed.period if parsed is not None else None
+
+    def role_of(self, token: str) -> str | None:
+        """The role whose liveliness token of this run ``token`` is (None: no such token)."""
+        parsed = self.parse(token)
+        if parsed is None or parsed.run != self.run or len(parsed.path) != 2 or parsed.path[0] != "alive":
+            return None
+        return parsed.path[1]
+
     def misplaced(self, key: str, msg: Wire) -> str | None:
         """Why ``msg`` may not travel on ``key`` (None: it may): a key of another run, a kind the key does
         not carry, a hub's message on another hub's key, a run description of another run."""
         kind = schema_name(msg)
-        if not key.startswith(self.prefix + "/"):
+        parsed = self.parse(key)
+        if parsed is None or parsed.run != self.run:
             return f"misplaced: {kind} outside run {self.run}'s keys"
-        parts = tuple(key[len(self.prefix) + 1:].split("/"))
-        hub = None
-        if len(parts) == 4 and parts[0] == "hub" and parts[1][:1] == "p" and parts[1][1:].isdigit():
-            hub, parts = parts[2], (parts[0], HUB, parts[3])  # a period's key under a graph schedule
-        elif len(parts) == 3 and parts[0] == "hub":
-            hub, parts = parts[1], (parts[0], HUB, parts[2])
-        elif len(parts) == 3 and parts[:2] in (("world", "tick"), ("planner", "to")):
-            hub, parts = parts[2], parts[:2] + (HUB,)
-        owner = KINDS.get(parts)
+        owner = KINDS.get(parsed.path)
         if owner is None or type(msg) is not owner:
             return f"misplaced: {kind} on a key that carries {schema_name_of(owner) if owner else 'nothing'}"
-        if hub is not None and str(msg.hub) != hub:
-            return f"misplaced: {kind} of hub {msg.hub} on hub {hub[:12]}'s key"
+        hub = getattr(msg, "hub", None)
+        if parsed.hub is not None and str(hub) != parsed.hub:
+            return f"misplaced: {kind} of hub {hub} on hub {parsed.hub[:12]}'s key"
         if isinstance(msg, RunInfo) and msg.run != self.run:
             return f"misplaced: RunInfo of run {msg.run[:40]!r} under run {self.run}"
         return None
-
-
-def key_period(key: str) -> int | None:
-    """The period a hub's status or proposal key names (None: a fixed graph's key)."""
-    parts = key.rsplit("/", 3)
-    if len(parts) == 4 and parts[0].endswith("/hub") and parts[1][:1] == "p" and parts[1][1:].isdigit():
-        return int(parts[1][1:])
-    return None
