@@ -128,16 +128,16 @@ def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: boo
         grant(role, f"{role}-subscribes", ["declare_subscriber", "declare_liveliness_subscriber"], None, ["**"])
         grant(role, f"{role}-alive", ["liveliness_token"], "ingress", [keys.alive(role)])
 
-    publishes(WORLD, [f"{keys.prefix}/world/**"])
+    publishes(WORLD, [keys.world_all])
     hears(WORLD, [keys.status("*"), keys.proposal("*")]
-          + ([f"{keys.prefix}/hub/*/*/status", f"{keys.prefix}/hub/*/*/proposal"] if comm.scheduled else []))
+          + ([keys.status_any_period, keys.proposal_any_period] if comm.scheduled else []))
     for watcher in (WORLD, WATCHER):
         grant(watcher, f"{watcher}-asks-alive", ["liveliness_query"], "ingress", [keys.alive_all])
         grant(watcher, f"{watcher}-watches", ["liveliness_token"], "egress", [keys.alive_all])
     hears(WATCHER, [keys.results, keys.start, keys.viz_all])
     hears(RECORDER, [keys.all])
     if planner:
-        publishes(PLANNER, [f"{keys.prefix}/planner/**"])
+        publishes(PLANNER, [keys.planner_all])
         hears(PLANNER, [keys.sensed("*"), keys.start, keys.commit])
     for h in hubs:
         role = hub_role(h)

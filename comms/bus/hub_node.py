@@ -100,8 +100,8 @@ class HubNode:
             status = hub.on_report(report)
             self.round = 1
             if status is not None:
-                self.node.publish(keys.status_in(self.hub_id, self._period(status.t)), wire.HubStatusMsg(
-                    trial=self.trial, t=status.t, hub=status.hub, idle=status.idle))
+                self.node.publish(keys.status_in(self.hub_id, self._period(status.t)),
+                                  wire.HubStatusMsg.of(self.trial, status))
             if self.global_view:
                 self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(self.trial, report))
             if first and self._early:
@@ -137,8 +137,8 @@ class HubNode:
         return self.graph.period(t) if self.graph.scheduled else None
 
     def _wrong_period(self, key: str, msg) -> str | None:
-        if key and wire.key_period(key) != self._period(msg.t):
-            return f"message of tick {msg.t} on the key of period {wire.key_period(key)}"
+        if key and wire.Keys.period_of(key) != self._period(msg.t):
+            return f"message of tick {msg.t} on the key of period {wire.Keys.period_of(key)}"
         return None
 
     def _publish(self, msg: wire.ProposalMsg) -> None:

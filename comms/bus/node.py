@@ -201,8 +201,8 @@ class Node:
             print(f"{self.role}: rejected message on {key}: {reason}", file=sys.stderr, flush=True)
 
     def alive_roles(self, timeout: float = 1.0) -> set[str]:
-        return {str(r.ok.key_expr).rsplit("/", 1)[-1]
-                for r in self.session.liveliness().get(self.keys.alive_all, timeout=timeout) if r.ok}
+        replies = self.session.liveliness().get(self.keys.alive_all, timeout=timeout)
+        return {role for r in replies if r.ok and (role := self.keys.role_of(str(r.ok.key_expr))) is not None}
 
     def close(self) -> None:
         # Closing a session drops what still sits in its transmission queue (seen with a burst of

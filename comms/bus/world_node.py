@@ -48,6 +48,7 @@ class Liveness:
         self._outage: set[int] = set()  # gone with every other: not dead
         self._lock = threading.Lock()
         self._hubs = set(hubs)
+        self._keys = node.keys
         self.heard_at = time.monotonic()
         liveliness = node.session.liveliness()
         self._subscriber = liveliness.declare_subscriber(node.keys.alive_all, self.on_sample, history=True)
@@ -59,7 +60,7 @@ class Liveness:
         self.on_token(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
     def on_token(self, key: str, present: bool) -> None:
-        role = key.rsplit("/", 1)[-1]
+        role = self._keys.role_of(key) or ""
         if not role.startswith("hub") or not role[3:].isdigit() or int(role[3:]) not in self._hubs:
             return
         h = int(role[3:])
@@ -158,8 +159,8 @@ class ZenohTransport:
         if why is not None:
             self.node.reject(key, why)
             return
-        if wire.key_period(key) != (self.graph.period(msg.t) if self.graph.scheduled else None):
-            self.node.reject(key, f"proposal of tick {msg.t} on the key of period {wire.key_period(key)}")
+        if wire.Keys.period_of(key) != (self.graph.period(msg.t) if self.graph.scheduled else None):
+            self.node.reject(key, f"proposal of tick {msg.t} on the key of period {wire.Keys.period_of(key)}")
             return
         with self._cv:
             if msg.hub in self._silent:  # late, but alive: the loop lets it back in (resynced)
@@ -172,8 +173,8 @@ class ZenohTransport:
                     if planning > elapsed:
                         planning = elapsed
                         self.clamped += 1
-                    self._heard[msg.hub] = Proposal(msg.t, msg.round, msg.hub, tuple(sorted(msg.choices)),
-                                                    msg.changed, planning)
+                    self._heard[msg.hub] = msg.core()._replace(choices=tuple(sorted(msg.choices)),
+                                                               planning_s=planning)
                     self._cv.notify()
             elif msg.t != self._t or msg.round > self._round:
                 if msg.hub not in self._silent:
@@ -271,7 +272,7 @@ class ZenohTransport:
         self._announce(t, r)
 
     def commit(self, commit: Commit) -> None:
-        msg = wire.CommitMsg(trial=self.trial, t=commit.t, rounds=commit.rounds, absent=tuple(sorted(self.absent)))
+        msg = wire.CommitMsg.of(self.trial, commit._replace(absent=tuple(sorted(self.absent))))
         self._previous = msg
         self.node.publish(self.node.keys.commit, msg)
 

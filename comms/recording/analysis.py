@@ -58,28 +58,28 @@ def communication(rec: Recording, edges: list[tuple[int, int]], hubs: list[int],
             split[period][0][(a, b)] += 1
             split[period][1][(a, b)] += size
 
+    names = {str(h): h for h in hubs}
     for m in rec.messages:
         size = len(m.data)
         by_kind[m.schema][0] += 1
         by_kind[m.schema][1] += size
-        parts = m.topic.split("/")
-        period = wire.key_period(m.topic)
+        key = wire.Keys.parse(m.topic)
+        if key is None:
+            continue
+        period, kind = key.period, wire.KINDS.get(key.path)
         if period is not None and period >= len(periods):
             continue  # a key of no period of this schedule: the router let nobody hear it
-        if scheduled and period is None and m.schema != wire.RAW and parts[2:3] == ["world"]:
+        if scheduled and period is None and m.schema != wire.RAW and key.path[0] == "world":
             t = json.loads(m.data).get("t")
             period = comm.period(t) if isinstance(t, int) else None
-        if period is not None and len(parts) == 6:
-            parts = parts[:3] + parts[4:]  # P/hub/p<k>/<j>/kind: the period is counted apart
-        if len(parts) == 5 and parts[2] == "hub" and parts[4] in ("status", "proposal") \
-                and parts[3] in map(str, hubs):
-            j = parts[3]
-            for h in (sorted(comm.observers(int(j), period)) if scheduled and period is not None else observers[int(j)]):
+        if kind in (wire.HubStatusMsg, wire.ProposalMsg) and key.hub in names:
+            j = names[key.hub]
+            for h in (sorted(comm.observers(j, period)) if scheduled and period is not None else observers[j]):
                 count(f"hub{j}", f"hub{h}", size, period)
             count(f"hub{j}", "world", size, period)
-        elif len(parts) == 5 and parts[3] == "tick" and parts[4] in map(str, hubs):
-            count("world", f"hub{parts[4]}", size, period)
-        elif len(parts) == 4 and parts[2] == "world" and parts[3] in ("round", "commit", "start"):
+        elif kind is wire.TickReportMsg and key.hub in names:
+            count("world", f"hub{key.hub}", size, period)
+        elif kind in (wire.EpisodeStart, wire.RoundMsg, wire.CommitMsg):
             for h in hubs:
                 count("world", f"hub{h}", size, period)
     out = {"by_kind": {k: {"messages": n, "bytes": b} for k, (n, b) in sorted(by_kind.items())}}

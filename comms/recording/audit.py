@@ -236,6 +236,6 @@ def schedule_checks(rec: Recording, config, report: AuditReport) -> None:
                not wrong, "; ".join(wrong[:3]))
     misplaced = [f"{r.topic} carries tick {m.t} (period {comm.period(m.t)})"
                  for model in (wire.HubStatusMsg, wire.ProposalMsg) for r, m in rec.of(model)
-                 if wire.key_period(r.topic) != comm.period(m.t)]
+                 if wire.Keys.period_of(r.topic) != comm.period(m.t)]
     report.add("every hub message travelled on the keys of its tick's graph period", not misplaced,
                "; ".join(misplaced[:3]))

@@ -75,14 +75,14 @@ def test_hub_1_hears_hub_3_only_while_an_edge_allows_it(spied):
     d, comm = spied["deployment"], spied["config"].comm_schedule()
     from_3 = []
     for key, payload in spied["heard"]:
-        assert wire.key_period(key) is not None or "/hub/" not in key
+        assert wire.Keys.period_of(key) is not None or "/hub/" not in key
         if "/hub/" in key and key.split("/")[-2] == "3":
             msg = json.loads(payload)
-            period = wire.key_period(key)
+            period = wire.Keys.period_of(key)
             assert (1, 3) in comm.periods[period].graph.edges and comm.period(msg["t"]) == period
             from_3.append(period)
     assert 2 in from_3 and not {1, 3} & set(from_3)
-    assert any(wire.key_period(k) == 1 and k.split("/")[-2] in ("2", "5") for k, _ in spied["heard"])  # the ring's
+    assert any(wire.Keys.period_of(k) == 1 and k.split("/")[-2] in ("2", "5") for k, _ in spied["heard"])  # the ring's
     _same_as_simulate(spied["config"], spied["results"])
 
 
