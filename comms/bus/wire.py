@@ -4,6 +4,11 @@ Everything read off the bus is validated against its model: no coercion ("3" is 
 infinity, no unknown field. A message travels as JSON with the model's name as the Zenoh encoding's
 schema (``application/json;Proposal``), under one prefix per run so that runs never mix.
 
+The messages of a tick are defined once, as the named tuples of :mod:`world.messages` (and
+:class:`world.tasks.Task`) whose annotations carry their bounds; :func:`derived` makes each one's
+model from them (``TickReportMsg`` = the trial, the fields of ``TickReport``, the previous commit),
+and ``Model.of(trial, core)`` / ``msg.core()`` convert, so adding a field is one line in the core type.
+
 Key expressions (``P`` = ``mrta/<run>``):
 
 ==============================  =================  ===========================================

@@ -1,9 +1,12 @@
 import json
+from typing import NamedTuple
 
 import pytest
+from pydantic import ValidationError
 
 from comms.bus import wire
 from comms.bus.acl import access_control, router_config
+from world import messages as m
 from world.graphs import build
 from world.messages import Arrival, ArrivalOutcome, TickReport
 from world.tasks import Task
@@ -17,6 +20,58 @@ def test_round_trip_of_a_tick_report():
     msg = wire.TickReportMsg.of(0, report)
     back = wire.decode("k", ENC + "TickReportMsg", msg.model_dump_json().encode())
     assert back == msg and back.core() == report
+
+
+@pytest.mark.parametrize("model,core", [
+    (wire.ProposalMsg, m.Proposal(4, 2, 3, ((1, 2), (3, 4)), True, 0.25)),
+    (wire.HubStatusMsg, m.HubStatus(4, 3, (7, 8))),
+    (wire.CommitMsg, m.Commit(4, 2, (5,))),
+    (wire.Sensed, TickReport(0, 1, (Task(0, 0, 1.0, 2.0, 37.7, -122.4, 0),), (), (0,), attempted=(3,))),
+])
+def test_each_wire_model_is_its_core_type_with_the_trial_first(model, core):
+    assert list(model.model_fields)[:len(core._fields) + 1] == ["trial", *core._fields]
+    msg = model.of(5, core)
+    back = wire.decode("k", ENC + wire.schema_name(msg), msg.model_dump_json().encode())
+    assert type(back) is model and back.trial == 5 and back.core() == core
+
+
+def test_a_core_field_is_a_wire_field_with_its_bound():
+    class Probe(NamedTuple):
+        t: m.NonNegative
+        hub: m.HubId
+        extra: tuple[m.NonNegative, ...] = ()
+
+    @wire.derived(Probe)
+    class ProbeMsg(wire.InTrial[Probe]):
+        pass
+
+    assert ProbeMsg.of(0, Probe(1, 2, (3,))).core() == Probe(1, 2, (3,))
+    assert ProbeMsg.model_validate_json(b'{"trial":0,"t":1,"hub":2}').core() == Probe(1, 2)  # () may be left out
+    for bad in (b'{"trial":0,"t":1,"hub":0}', b'{"trial":0,"t":1,"hub":2,"extra":[-1]}', b'{"trial":0,"hub":2}',
+                b'{"trial":0,"t":1,"hub":2,"other":1}'):
+        with pytest.raises(ValidationError):
+            ProbeMsg.model_validate_json(bad)
+
+
+def test_every_key_the_run_builds_parses_back_to_the_kind_it_carries():
+    keys = wire.Keys("r")
+    built = {keys.start: ("world", "start"), keys.round: ("world", "round"), keys.commit: ("world", "commit"),
+             keys.results: ("world", "results"), keys.info: ("world", "info"), keys.graph: ("world", "graph"),
+             keys.viz_hubs: ("world", "viz", "hubs"), keys.viz_map: ("world", "viz", "map"),
+             keys.tick(3): ("world", "tick", wire.HUB), keys.plan(3): ("planner", "to", wire.HUB),
+             keys.sensed(3): ("hub", wire.HUB, "sensed")}
+    for period in (None, 0, 12):
+        built[keys.status_in(3, period)] = ("hub", wire.HUB, "status")
+        built[keys.proposal_in(3, period)] = ("hub", wire.HUB, "proposal")
+    assert set(built.values()) == set(wire.KINDS)
+    for key, path in built.items():
+        parsed = wire.Keys.parse(key)
+        assert parsed is not None and parsed.run == "r" and parsed.path == path
+        assert parsed.hub == ("3" if wire.HUB in path else None)
+    assert wire.Keys.period_of(keys.proposal_in(3, 12)) == 12 and wire.Keys.period_of(keys.proposal(3)) is None
+    assert keys.role_of(keys.alive("hub2")) == "hub2" and keys.role_of(wire.Keys("s").alive("hub2")) is None
+    assert wire.Keys.parse("other/r/world/start") is None
+    assert wire.Keys.period_of(keys.prefix + "/hub/p\u00b2/3/status") is None  # a digit that is no number
 
 
 @pytest.mark.parametrize("payload,why", [
