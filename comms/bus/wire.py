@@ -175,7 +175,7 @@ def derived(core: type) -> Callable[[type[D]], type[D]]:
             names, defaults = list(core._fields), core._field_defaults  # type: ignore[attr-defined]
         base: type[Derived] = cls.__bases__[0]
         own: dict[str, Any] = {name: (info.annotation, info) for name, info in cls.model_fields.items()
-               if name not in base.model_fields}
+                               if name not in base.model_fields}
         fields: dict[str, Any] = {name: (_wire_type(hints[name]), () if defaults.get(name, ...) == () else ...)
                                   for name in names}
         conversions = [(name, *_converters(hints[name])) for name in names]
