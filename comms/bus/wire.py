@@ -99,13 +99,15 @@ class Derived(Wire, Generic[C]):
         def __getattr__(self, name: str) -> Any: ...  # the core type's fields, made at import
 
     def core(self) -> C:
-        return self.CORE(*[getattr(self, name) if to is None else to(getattr(self, name))
-                           for name, to in self.TO_CORE])
+        fields = self.__dict__
+        return self.CORE(*[fields[name] if to is None else to(fields[name]) for name, to in self.TO_CORE])
 
     @classmethod
     def from_core(cls, core: C, **envelope: Any) -> Self:
-        return cls(**envelope, **{name: getattr(core, name) if to is None else to(getattr(core, name))
-                                  for name, to in cls.TO_WIRE})
+        for name, to in cls.TO_WIRE:
+            value = getattr(core, name)
+            envelope[name] = value if to is None else to(value)
+        return cls(**envelope)
 
 
 class InTrial(Derived[C]):
