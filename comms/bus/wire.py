@@ -48,6 +48,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 from collections.abc import Callable
+from operator import attrgetter, itemgetter
 from typing import (
     TYPE_CHECKING,
     Annotated,
@@ -92,22 +93,33 @@ class Derived(Wire, Generic[C]):
     the one definition of its fields, and the two convert into each other field by field."""
 
     CORE: ClassVar[type]
-    TO_CORE: ClassVar[tuple[tuple[str, Convert | None], ...]] = ()
-    TO_WIRE: ClassVar[tuple[tuple[str, Convert | None], ...]] = ()
+    NAMES: ClassVar[tuple[str, ...]] = ()  # the core type's fields, in its order
+    VALUES: ClassVar[Callable[[dict[str, Any]], tuple[Any, ...]]]  # their values, of a model's fields
+    ATTRIBUTES: ClassVar[Callable[[Any], tuple[Any, ...]]]  # their values, of a core message
+    TO_CORE: ClassVar[tuple[tuple[int, Convert], ...]] = ()  # (position, conversion) of those that convert
+    TO_WIRE: ClassVar[tuple[tuple[str, Convert], ...]] = ()
 
     if TYPE_CHECKING:
         def __getattr__(self, name: str) -> Any: ...  # the core type's fields, made at import
 
     def core(self) -> C:
-        fields = self.__dict__
-        return self.CORE(*[fields[name] if to is None else to(fields[name]) for name, to in self.TO_CORE])
+        cls = type(self)
+        values = list(cls.VALUES(self.__dict__))
+        for i, to in cls.TO_CORE:
+            values[i] = to(values[i])
+        return cls.CORE(*values)
 
     @classmethod
     def from_core(cls, core: C, **envelope: Any) -> Self:
+        return cls(**cls.fields_of(core, envelope))
+
+    @classmethod
+    def fields_of(cls, core: C, fields: dict[str, Any]) -> dict[str, Any]:
+        """``fields`` with the core message's, nested ones as dicts (validated once, with the whole)."""
+        fields.update(zip(cls.NAMES, cls.ATTRIBUTES(core)))
         for name, to in cls.TO_WIRE:
-            value = getattr(core, name)
-            envelope[name] = value if to is None else to(value)
-        return cls(**envelope)
+            fields[name] = to(fields[name])
+        return fields
 
 
 class InTrial(Derived[C]):
@@ -143,7 +155,7 @@ def _converters(hint: Any) -> tuple[Convert | None, Convert | None]:
     """(wire value -> core value, core value -> wire value) for a core annotation; None: the same value."""
     if hint in WIRE_OF:
         model = WIRE_OF[hint]
-        return (lambda v: v.core()), model.from_core
+        return (lambda v: v.core()), (lambda v: model.fields_of(v, {}))
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
         return hint, (lambda v: v.value)
     origin, args = get_origin(hint), get_args(hint)
@@ -175,17 +187,21 @@ def derived(core: type) -> Callable[[type[D]], type[D]]:
             defaults = {f.name: f.default for f in dataclasses.fields(core)}
         else:
             names, defaults = list(core._fields), core._field_defaults  # type: ignore[attr-defined]
+        if len(names) < 2:
+            raise TypeError(f"{core.__name__}: fewer than two fields (the getters would return no tuple)")
         base: type[Derived] = cls.__bases__[0]
         own: dict[str, Any] = {name: (info.annotation, info) for name, info in cls.model_fields.items()
                                if name not in base.model_fields}
         fields: dict[str, Any] = {name: (_wire_type(hints[name]), () if defaults.get(name, ...) == () else ...)
                                   for name in names}
-        conversions = [(name, *_converters(hints[name])) for name in names]
+        conversions = [(i, name, *_converters(hints[name])) for i, name in enumerate(names)]
         model = create_model(
             cls.__name__, __base__=base, __module__=cls.__module__, __qualname__=cls.__qualname__,
             __doc__=cls.__doc__, __namespace__={
-                "CORE": core, "TO_CORE": tuple((name, to_core) for name, to_core, _ in conversions),
-                "TO_WIRE": tuple((name, to_wire) for name, _, to_wire in conversions)},
+                "CORE": core, "NAMES": tuple(names), "VALUES": itemgetter(*names),
+                "ATTRIBUTES": attrgetter(*names),
+                "TO_CORE": tuple((i, to) for i, _, to, _ in conversions if to is not None),
+                "TO_WIRE": tuple((name, to) for _, name, _, to in conversions if to is not None)},
             **fields, **own)
         WIRE_OF[core] = model
         return cast(type[D], model)
