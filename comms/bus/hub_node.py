@@ -151,7 +151,8 @@ class HubNode:
 
     def _try_turn(self) -> None:
         hub = self.hub
-        if self.global_view or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
+        # hub.t < 0: a peer's proposal came before this hub's first report (nothing to plan yet)
+        if self.global_view or hub.t < 0 or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
             return
         self._publish(wire.ProposalMsg.of(self.trial, hub.take_turn(hub.t, self.round)))
 

@@ -123,9 +123,10 @@ def test_a_file_cut_short_is_recovered_up_to_the_cut(run, tmp_path):
 def test_a_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     config = load(horizon=150, arrivals_until=100)
     with Deployment(config, logs=tmp_path, realtime=0.02) as d:
-        time.sleep(4.0)
-        os.kill(d.processes["recorder"].popen.pid, signal.SIGKILL)
-        d.results()
+        def kill_at_tick_20(trial, t):  # by the run's progress, not by the clock: a loaded machine starts late
+            if t == 20:
+                os.kill(d.processes["recorder"].popen.pid, signal.SIGKILL)
+        d.results(kill_at_tick_20)
     rec = read(d.mcap)
     assert not rec.complete
     assert len(rec.messages) > 50 and rec.info() is not None
