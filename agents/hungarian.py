@@ -21,16 +21,29 @@ the centralised assignment exactly.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from agents.policy import IDLE, HubView
-from world.streams import counter_uniform_array
+from world.streams import counter_uniform_array, counter_uniform_pair
 
 PACKAGE_TIE = 1e-9  # the weight of the tie rule's preference, against the total p
 _PAIR_KEY = 0x5EED_0F_71E5
+
+
+_SCALAR_PAIRS = 128  # up to this many pairs, remembered scalar hashes cost less than numpy's calls
+_pair = functools.lru_cache(maxsize=1 << 16)(functools.partial(counter_uniform_pair, _PAIR_KEY))
+
+
+def pair_hash(drones: np.ndarray, tasks: np.ndarray) -> np.ndarray:
+    """(n, m) the fixed uniform of each (drone, package) pair."""
+    if len(drones) * len(tasks) > _SCALAR_PAIRS:
+        return counter_uniform_array(_PAIR_KEY, drones[:, None], tasks[None, :])
+    columns = tasks.tolist()
+    return np.array([[_pair(d, k) for k in columns] for d in drones.tolist()]).reshape(len(drones), len(tasks))
 
 
 def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarray, ranks: np.ndarray,
@@ -44,19 +57,27 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     unperturbed optimum is returned: the total p is never below the optimum. Why the rest is exact:
     preference sums of two assignments differ by a multiple of 1/columns, so their weighted difference
     (at least eps / columns) beats the whole pair hash (below eps / (2 columns)) and any total-p
-    difference within the tolerance eps / (4 columns).
+    difference within the tolerance eps / (4 columns). The unperturbed optimum is solved for only when
+    the first perturbed solve falls short of an upper bound on it (each row's best p summed, or each
+    column's): reaching the bound, that solve is the one the optimum would have accepted.
     """
     reachable = p > 0.0
     plain = np.where(reachable, p, 0.0)
-    rows, cols = linear_sum_assignment(plain, maximize=True)
-    best = plain[rows, cols].sum()
     preference = (columns - ranks) / columns
-    pair = counter_uniform_array(_PAIR_KEY, drones[:, None], tasks[None, :])
+    pair = pair_hash(drones, tasks)
     eps = PACKAGE_TIE
+    best = None
     for _ in range(3):
         weight = np.where(reachable, p + eps * preference + (eps / (2 * columns * (len(drones) + 1))) * pair, 0.0)
         r, c = linear_sum_assignment(weight, maximize=True)
-        if plain[r, c].sum() >= best - eps / (4 * columns):
+        total = plain[r, c].sum()
+        if best is None:
+            bound = min(plain.max(axis=1).sum(), plain.max(axis=0).sum())
+            if total >= bound - eps / (8 * columns):
+                return r, c
+            rows, cols = linear_sum_assignment(plain, maximize=True)
+            best = plain[rows, cols].sum()
+        if total >= best - eps / (4 * columns):
             return r, c
         eps *= 1e-3
     return rows, cols
@@ -71,15 +92,19 @@ class Hungarian:
     centralisable: bool = True  # tested: tests/agents/test_central.py, mrta check-policy
 
     def respond(self, view: HubView) -> np.ndarray:
-        n = len(view.current)
-        x = np.full(n, IDLE)
+        n, k = view.p.shape
         free = np.flatnonzero(~view.claimed)
         if n == 0 or free.size == 0:
-            return x
-        p = np.vstack([view.p, view.pending])[:, free]
-        ids = np.concatenate([view.drones, view.pending_drones])
-        rows, cols = lexicographic_assignment(p, ids, view.tasks[free], free, len(view.tasks))
-        for r, c in zip(rows, cols):
+            return np.full(n, IDLE)
+        p, ids, tasks = view.p, view.drones, view.tasks
+        if len(view.pending_drones):
+            p, ids = np.vstack([p, view.pending]), np.concatenate([ids, view.pending_drones])
+        if free.size < k:
+            p, tasks = p[:, free], tasks[free]
+        rows, cols = lexicographic_assignment(p, ids, tasks, free, k)
+        x = [IDLE] * n
+        columns = free.tolist()
+        for r, c in zip(rows.tolist(), cols.tolist()):
             if r < n and p[r, c] > 0.0:
-                x[r] = free[c]
-        return x
+                x[r] = columns[c]
+        return np.array(x, dtype=int)

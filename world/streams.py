@@ -62,6 +62,12 @@ def counter_uniform_array(key: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / (1 << 53))
 
 
+def counter_uniform_pair(key: int, a: int, b: int) -> float:
+    """``counter_uniform_array(key, a, b)`` of one pair of integers, to the same bits."""
+    z = _mix(_mix((key & _MASK) ^ a) ^ b)
+    return ((z >> 11) + 0.5) * (1.0 / (1 << 53))
+
+
 @dataclass(frozen=True)
 class EpisodeStreams:
     """The independent random streams of one trial."""

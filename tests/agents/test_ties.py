@@ -164,3 +164,49 @@ def test_the_rule_changes_outcomes():
     outcomes = {rule: run_episode(load(policy="ibr", ties=rule, seed=0), 0).outcomes
                 for rule in ("index", "deadline", "random")}
     assert len({tuple(o) for o in outcomes.values()}) == 3
+
+
+def test_pair_hash_is_the_same_bits_scalar_and_vectorised(monkeypatch):
+    from agents import hungarian
+    from world.streams import counter_uniform_pair
+
+    rng = np.random.default_rng(2)
+    drones, tasks = rng.integers(0, 1 << 20, 9), rng.integers(0, 1 << 24, 13)
+    vectorised = counter_uniform_array(hungarian._PAIR_KEY, drones[:, None], tasks[None, :])
+    assert all(vectorised[i, j] == counter_uniform_pair(hungarian._PAIR_KEY, int(d), int(k))
+               for i, d in enumerate(drones) for j, k in enumerate(tasks))
+    monkeypatch.setattr(hungarian, "_SCALAR_PAIRS", 10 ** 6)
+    assert np.array_equal(hungarian.pair_hash(drones, tasks), vectorised)
+
+
+def test_hungarian_skips_the_unperturbed_solve_only_where_it_changes_nothing(monkeypatch):
+    """The upper bound on the optimum only saves a solve: the assignment is the one found by solving
+    the unperturbed problem first, as the method states it."""
+    from scipy.optimize import linear_sum_assignment
+
+    from agents import hungarian
+
+    def solve_first(p, drones, tasks, ranks, columns):
+        reachable = p > 0.0
+        plain = np.where(reachable, p, 0.0)
+        rows, cols = linear_sum_assignment(plain, maximize=True)
+        best = plain[rows, cols].sum()
+        preference = (columns - ranks) / columns
+        pair = counter_uniform_array(hungarian._PAIR_KEY, drones[:, None], tasks[None, :])
+        eps = PACKAGE_TIE
+        for _ in range(3):
+            weight = np.where(reachable, p + eps * preference + (eps / (2 * columns * (len(drones) + 1))) * pair, 0.0)
+            r, c = linear_sum_assignment(weight, maximize=True)
+            if plain[r, c].sum() >= best - eps / (4 * columns):
+                return r, c
+            eps *= 1e-3
+        return rows, cols
+
+    rng = np.random.default_rng(6)
+    for _ in range(400):
+        n, m = int(rng.integers(1, 9)), int(rng.integers(1, 14))
+        p = rng.choice([0.0, 0.3, 1.0, 1.0, 1.0 - 1e-11, 1.0 - 3e-10], size=(n, m)) * (rng.random((n, m)) < 0.8)
+        args = (p, rng.permutation(40)[:n], rng.permutation(60)[:m], rng.permutation(m), m)
+        expected = solve_first(*args)
+        got = lexicographic_assignment(*args)
+        assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1])
