@@ -41,6 +41,11 @@ _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 class Hub:
     def __init__(self, hub: int, scenario: Scenario, graph: nx.DiGraph | CommSchedule, policy: Policy,
                  schedule: TurnSchedule, spread: Spread, ties: TieRule = TieRule(),
@@ -62,6 +67,7 @@ class Hub:
         self._peer_proposals: dict[int, dict[tuple[int, int], Choices]] = {}  # t -> (hub, round) -> choices
         self._choice: dict[int, int] = {}
         self._cols: Columns | None = None
+        self._hub_columns: dict[int, np.ndarray] = {}  # n -> read-only (n,) of this hub
         self._plannable: bool | None = None  # whether this tick has an idle drone and an available package
         self._absent: frozenset[int] = frozenset()  # observed hubs out of this tick (dead or silent)
         self.last_round = 0  # the last round this hub took its turn in, this tick
@@ -172,16 +178,13 @@ class Hub:
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
                 cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            # shared, read-only arrays of this tick (per number of drones): a policy copies before it writes
-            own = (cols.p_of(self.hub - 1)[None, :], cols.mu[None, :, self.hub - 1])
-            self._rows = {1: own}
+            self._own = (cols.p_of(self.hub - 1)[None, :], cols.mu_of(self.hub - 1)[None, :])
+            self._rows = {}
             blank = _BLANK.get(k)
             if blank is None:
-                blank = _BLANK[k] = (np.zeros(k), np.ones(k), np.zeros((0, k)))
-                for a in blank:
-                    a.flags.writeable = False
+                blank = _BLANK[k] = tuple(_read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
             self._unclaimed, self._no_pending = blank[:2], blank[2]
-            self._task_ids = cols.tasks.tolist()
+            self._task_ids = cols.ids
         return self._cols
 
     def _can_plan(self, t: int) -> bool:
@@ -217,13 +220,16 @@ class Hub:
         index = cols.index
         n = len(drones)
         rows = self._rows.get(n)
-        if rows is None:
-            rows = self._rows[n] = tuple(np.broadcast_to(a, (n, k)) for a in self._rows[1])
+        if rows is None:  # shared by this tick's turns: read-only
+            rows = self._rows[n] = tuple(_read_only(np.repeat(a, n, axis=0)) for a in self._own)
         p_rows, travel_rows = rows
+        hubs = self._hub_columns.get(n)
+        if hubs is None:
+            hubs = self._hub_columns[n] = _read_only(np.full(n, self.hub))
         return HubView(
             t=t,
             drones=np.array(drones),
-            hubs=np.full(n, self.hub),
+            hubs=hubs,
             tasks=cols.tasks,
             starts=cols.starts,
             deadlines=cols.deadlines,

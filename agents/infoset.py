@@ -25,24 +25,59 @@ _SCALAR_UP_TO = 24
 
 class Columns:
     """The available packages at one step, in the tie rule's order of preference (by number under
-    ``index``). Success probabilities are computed when first read, per hub or all at once."""
+    ``index``). Arrays, and success probabilities per hub or all at once, are made when first read:
+    a small hub's turn reads only a few of them."""
 
-    def __init__(self, now: float, tasks: np.ndarray, starts: np.ndarray, deadlines: np.ndarray, mu: np.ndarray,
-                 inv: np.ndarray, in_range: np.ndarray) -> None:
+    def __init__(self, now: float, ids: list[int], rows: list[tuple], n_hubs: int) -> None:
         self.now = now  # p = F(deadline - now)
-        self.tasks = tasks  # (K,)
-        self.starts = starts  # (K,) window starts
-        self.deadlines = deadlines  # (K,)
-        self.mu = mu  # (K, H) mean travel time from each hub, minutes (inf: unreachable)
-        self.in_range = in_range  # (K, H)
-        self.index = dict(zip(tasks.tolist(), range(len(tasks))))  # package number -> column
-        self._inv = inv
+        self.ids = ids  # package numbers, in order
+        self._rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
+        self._h = n_hubs
+        self.index = dict(zip(ids, range(len(ids))))  # package number -> column
         self._columns: dict[int, np.ndarray] = {}
+
+    @functools.cached_property
+    def tasks(self) -> np.ndarray:
+        """(K,) package numbers."""
+        return np.array(self.ids, dtype=int)
+
+    @functools.cached_property
+    def starts(self) -> np.ndarray:
+        """(K,) window starts."""
+        return np.array([r[0] for r in self._rows], dtype=float)
+
+    @functools.cached_property
+    def deadlines(self) -> np.ndarray:
+        """(K,) window ends."""
+        return np.array([r[1] for r in self._rows], dtype=float)
+
+    def _matrix(self, field: int, dtype) -> np.ndarray:
+        return np.array([r[field] for r in self._rows], dtype=dtype).reshape(-1, self._h)
+
+    @functools.cached_property
+    def mu(self) -> np.ndarray:
+        """(K, H) mean travel time from each hub, minutes (inf: unreachable)."""
+        return self._matrix(2, float)
+
+    @functools.cached_property
+    def _inv(self) -> np.ndarray:
+        return self._matrix(3, float)
+
+    @functools.cached_property
+    def in_range(self) -> np.ndarray:
+        """(K, H) whether each hub senses each package."""
+        return self._matrix(4, bool)
 
     @functools.cached_property
     def p(self) -> np.ndarray:
         """(K, H) success probability of a drone of each hub."""
         return prepared_cdf(self.deadlines[:, None] - self.now, self.mu, self._inv)
+
+    def mu_of(self, h: int) -> np.ndarray:
+        """(K,) column h of :attr:`mu`."""
+        if "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
+            return self.mu[:, h]
+        return np.array([r[2][h] for r in self._rows], dtype=float)
 
     def p_of(self, h: int) -> np.ndarray:
         """(K,) success probability of a drone of hub index h (0-based): column h of :attr:`p`."""
@@ -50,10 +85,9 @@ class Columns:
         if column is None:
             if "p" in self.__dict__:  # all columns are there already
                 column = self.p[:, h]
-            elif len(self.tasks) <= _SCALAR_UP_TO:  # a few numbers: cheaper one by one than by numpy calls
+            elif len(self.ids) <= _SCALAR_UP_TO:  # a few numbers: cheaper one by one than by numpy calls
                 t = self.now
-                column = np.array([prepared_success(d - t, mu, inv) for d, mu, inv in
-                                   zip(self.deadlines.tolist(), self.mu[:, h].tolist(), self._inv[:, h].tolist())])
+                column = np.array([prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows], dtype=float)
             else:
                 column = prepared_cdf(self.deadlines - self.now, self.mu[:, h], self._inv[:, h])
             self._columns[h] = column
@@ -63,7 +97,8 @@ class Columns:
         """Entry (c, h) of :attr:`p`."""
         if "p" in self.__dict__:
             return float(self.p[c, h])
-        return prepared_success(float(self.deadlines[c]) - self.now, float(self.mu[c, h]), float(self._inv[c, h]))
+        r = self._rows[c]
+        return prepared_success(r[1] - self.now, r[2][h], r[3][h])
 
 
 class TaskBook:
@@ -77,7 +112,7 @@ class TaskBook:
         self._spread = spread
         self._ties = ties
         self._rows: dict[int, tuple] = {}  # package -> (start, deadline, mu row, inverse half-width row, in range row)
-        self._arrays: tuple[np.ndarray, ...] | None = None  # the rows as arrays, until they change
+        self._sorted: tuple[list[int], list[tuple]] | None = None  # the rows by package number, until they change
         self._earliest = np.inf  # the earliest deadline known
         self.attempted: set[int] = set()
 
@@ -93,7 +128,7 @@ class TaskBook:
             rows[k.id] = (k.start, k.deadline, mu, inv, in_range)
             if k.deadline < self._earliest:
                 self._earliest = k.deadline
-        self._arrays = None
+        self._sorted = None
 
     @property
     def empty(self) -> bool:
@@ -107,7 +142,7 @@ class TaskBook:
         rows = self._rows
         for k in tasks:
             if rows.pop(k, None) is not None:
-                self._arrays = None
+                self._sorted = None
 
     def available(self, t: int) -> bool:
         """Whether some known package is still open at t (forgetting those that are not)."""
@@ -116,24 +151,17 @@ class TaskBook:
             for k in [k for k, row in rows.items() if row[1] < t]:
                 del rows[k]
             self._earliest = min((row[1] for row in rows.values()), default=np.inf)
-            self._arrays = None
+            self._sorted = None
         return bool(rows)
 
     def columns(self, t: int) -> Columns:
         self.available(t)
-        rows = self._rows
-        if self._arrays is None:
-            ids = sorted(rows)
-            h = self._scenario.n_hubs
-            chosen = [rows[k] for k in ids]
-            self._arrays = (np.array(ids, dtype=int), np.array([r[0] for r in chosen], dtype=float),
-                            np.array([r[1] for r in chosen], dtype=float),
-                            np.array([r[2] for r in chosen], dtype=float).reshape(-1, h),
-                            np.array([r[3] for r in chosen], dtype=float).reshape(-1, h),
-                            np.array([r[4] for r in chosen], dtype=bool).reshape(-1, h))
-        ids, start, deadline, mu, inv, in_range = self._arrays
-        order = self._ties.order(t, ids, deadline)
+        if self._sorted is None:
+            ids = sorted(self._rows)
+            self._sorted = (ids, [self._rows[k] for k in ids])
+        ids, chosen = self._sorted
+        order = self._ties.order(t, ids, [r[1] for r in chosen])
         if order is not None:
-            ids, start, deadline, mu, inv, in_range = (a[order] for a in (ids, start, deadline, mu, inv, in_range))
+            ids, chosen = [ids[i] for i in order], [chosen[i] for i in order]
         # p is evaluated at `now`: the current tick, or 0 for the reference's absolute deadline
-        return Columns(0 if self._absolute else t, ids, start, deadline, mu, inv, in_range)
+        return Columns(0 if self._absolute else t, ids, chosen, self._scenario.n_hubs)

@@ -31,11 +31,11 @@ class TieRule:
     rule: Ties = "index"
     key: int = 0  # the episode's tie stream (used by ``random`` only)
 
-    def order(self, t: int, tasks: np.ndarray, deadlines: np.ndarray) -> np.ndarray | None:
+    def order(self, t: int, tasks: list[int], deadlines: list[float]) -> list[int] | None:
         """The permutation that lists packages (given sorted by number) in order of preference, or
         None when that is their order already (``index``)."""
         if self.rule == "index" or len(tasks) < 2:
             return None
         if self.rule == "deadline":
-            return np.lexsort((tasks, deadlines))
-        return np.argsort(counter_uniform_array(self.key, np.int64(t), tasks), kind="stable")
+            return np.lexsort((np.array(tasks), np.array(deadlines, dtype=float))).tolist()
+        return np.argsort(counter_uniform_array(self.key, np.int64(t), np.array(tasks)), kind="stable").tolist()
