@@ -1,5 +1,7 @@
 """The in-process transport: the world's clock (:func:`world.clock.run_world`) and the hubs in one
-process, messages passed as objects, and trials spread over the cores."""
+process, messages passed as objects, and trials spread over the cores. An empty proposal is not
+delivered to observers: a turn reads a missing proposal as an empty one, and only a hub process waits
+for it (:meth:`agents.hub.Hub.ready`)."""
 
 from __future__ import annotations
 
@@ -55,8 +57,9 @@ class HubsInProcess:
         return heard
 
     def _deliver(self, proposal: Proposal) -> Proposal:
-        for hub in self._observers[proposal.hub]:
-            hub.on_proposal(proposal)
+        if proposal.choices:
+            for hub in self._observers[proposal.hub]:
+                hub.on_proposal(proposal)
         return proposal
 
     def next_round(self, t: int, r: int) -> None:
