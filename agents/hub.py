@@ -53,6 +53,7 @@ class Hub:
         """``hub_of``: each drone's hub (drone 0, 1, ...)."""
         self.hub = hub
         self._comm = CommSchedule.of(graph)
+        self._scheduled = self._comm.scheduled
         self._period = 0
         self.observed = self._comm.observed(hub, 0)
         self._fleets = {g: frozenset(d for d, h in enumerate(hub_of) if h == g) for g in set(hub_of)}
@@ -77,7 +78,7 @@ class Hub:
         """Take the tick's report; returns the status to publish to observers, if the policy reads
         statuses (only one that plans for peers does: the others would only pay for the messages)."""
         self.t = report.t
-        if self._comm.scheduled and self._comm.period(report.t) != self._period:
+        if self._scheduled and self._comm.period(report.t) != self._period:
             self._period = self._comm.period(report.t)
             self.observed = self._comm.observed(self.hub, self._period)
             self._peers = tuple(sorted(self.observed))

@@ -49,12 +49,10 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
     """The episode; with ``welfare``, each step's dispatched welfare and its optimum are recorded too;
     with ``comm``, gamma of the graph in force at each tick."""
     step_times: list[float] = []
-    gammas: list[int] = []
+    gammas = comm.gammas(horizon) if comm is not None else []
     rounds_used: list[int] = []
     for t in range(horizon):
         reports = world.begin_tick(t)
-        if comm is not None:
-            gammas.append(comm.gamma_at(t))
         transport.send_reports(reports)
         planning = 0.0
         proposals: dict[int, Proposal] = {}

@@ -118,6 +118,8 @@ class World:
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
+        self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
+        self._idle_until = -math.inf
         self.flights: dict[int, Flight] = {}  # each drone's last flight
         self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
         self._completed: dict[int, tuple[int, float]] = {}
@@ -169,26 +171,41 @@ class World:
         new = self._by_reveal.get(t, ())
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
-        per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(self.n_hubs)]
+        n_hubs = self.n_hubs
+        per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(n_hubs)]
         for a in arrivals:
             per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
-        per_hub_idle: list[list[int]] = [[] for _ in range(self.n_hubs)]
-        for d, s in enumerate(self._idle_from):
-            if s <= t:
-                per_hub_idle[self.hub_of[d] - 1].append(d)
+        idle = self._idle_by_hub(t)
         visible = self._visible
-        fresh, self._fresh = self._fresh, [[] for _ in range(self.n_hubs)]
-        told = [self._told(h + 1, t - 1) for h in range(self.n_hubs)] if any(fresh) else []
+        fresh, self._fresh = self._fresh, [[] for _ in range(n_hubs)]
+        attempted = [()] * n_hubs
+        if any(fresh):
+            for h in range(n_hubs):
+                attempted[h] = tuple(sorted(k for g in self._told(h + 1, t - 1) for k in fresh[g - 1]))
         return [
             TickReport(
                 t=t, hub=h + 1,
                 new_tasks=tuple(k for k in new if visible[k.id][h]) if new else (),
-                arrivals=tuple(per_hub_arrivals[h]),
-                idle=tuple(per_hub_idle[h]),
-                attempted=tuple(sorted(k for g in told[h] for k in fresh[g - 1])) if any(fresh) else (),
+                arrivals=tuple(per_hub_arrivals[h]) if arrivals else (),
+                idle=idle[h],
+                attempted=attempted[h],
             )
-            for h in range(self.n_hubs)
+            for h in range(n_hubs)
         ]
+
+    def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
+        """Each hub's drones idle at t; recomputed only when a dispatch or a return changed them."""
+        if t >= self._idle_until:
+            per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
+            until = math.inf
+            for d, s in enumerate(self._idle_from):
+                if s <= t:
+                    per_hub[self.hub_of[d] - 1].append(d)
+                elif s < until:
+                    until = s
+            self._idle = [tuple(drones) for drones in per_hub]
+            self._idle_until = until
+        return self._idle
 
     def attempted_known(self, hub: int) -> tuple[int, ...]:
         """Every package dispatched so far from ``hub`` or a hub it observes (what a hub that lost its
@@ -244,6 +261,7 @@ class World:
             leaves, home, idle_from = trip(t, out, back, task.start)
             self.flights[drone] = Flight(task_id, t, t + out, leaves, home)
             self._idle_from[drone] = idle_from
+            self._idle_until = -math.inf
             self.dispatches += 1
             self._attempted[hub - 1][task_id] = t
             self._fresh[hub - 1].append(task_id)

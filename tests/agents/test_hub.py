@@ -2,12 +2,13 @@ import pytest
 
 from agents.hub import Hub
 from agents.registry import load_config as load
-from comms.local import HubsInProcess, run_episode
+from comms.local import run_episode
 
 
 @pytest.mark.parametrize("policy,graph", [("ibr", "complete"), ("ibr", "gamma3"), ("hungarian", "ring"),
                                           ("edd", "star")])
-def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, policy, graph):
+def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, every_proposal_delivered,
+                                                                           policy, graph):
     """The Zenoh hubs act when Hub.ready says so; it must never wait for something the sequential
     turn order would not have delivered by then (that would deadlock the deployment)."""
     turns = []
@@ -17,13 +18,7 @@ def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypa
         turns.append(hub.ready(t, r))
         return original(hub, t, r)
 
-    def deliver_all(transport, proposal):  # as on Zenoh: the in-process one skips empty proposals
-        for hub in transport._observers[proposal.hub]:
-            hub.on_proposal(proposal)
-        return proposal
-
     monkeypatch.setattr(Hub, "take_turn", take_turn)
-    monkeypatch.setattr(HubsInProcess, "_deliver", deliver_all)
     run_episode(load(policy=policy, graph=graph, seed=5, horizon=80), 0)
     assert turns and all(turns)
 
