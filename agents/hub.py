@@ -179,8 +179,8 @@ class Hub:
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
                 cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            self._own = (cols.p_of(self.hub - 1)[None, :], cols.mu_of(self.hub - 1)[None, :])
-            self._rows = {}
+            own = tuple(_read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
+            self._rows = {1: own}
             blank = _BLANK.get(k)
             if blank is None:
                 blank = _BLANK[k] = tuple(_read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
@@ -222,7 +222,7 @@ class Hub:
         n = len(drones)
         rows = self._rows.get(n)
         if rows is None:  # shared by this tick's turns: read-only
-            rows = self._rows[n] = tuple(_read_only(np.repeat(a, n, axis=0)) for a in self._own)
+            rows = self._rows[n] = tuple(_read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
         p_rows, travel_rows = rows
         hubs = self._hub_columns.get(n)
         if hubs is None:
