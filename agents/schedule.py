@@ -39,16 +39,17 @@ class TurnSchedule:
         # per period, per hub order: its phases and each hub's place (shared by the schedules of one graph)
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
         self._hub_draws: dict[tuple[int, int], list[tuple[int, ...]]] = {}
-        self._drone_draws: dict[tuple[int, int], np.ndarray] = {}
+        self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
+        self._last_draws: tuple[tuple[int, int], list[float]] = ((-1, 0), [])
 
-    def _block(self, t: int, r: int, field: int, ids: list[int]) -> np.ndarray:
-        """(ticks, ids) uniforms of the block holding tick t: entry [s, i] is
-        ``counter_uniform(key, pack(field, r, ids[i], t0 + s))``."""
+    def _block(self, t: int, r: int, field: int, ids: list[int], ticks: int = _BLOCK) -> np.ndarray:
+        """(ticks, ids) uniforms from the start of the block holding tick t (``ticks=1``: tick t alone):
+        entry [s, i] is ``counter_uniform(key, pack(field, r, ids[i], t0 + s))``."""
         pack(field, r, max(ids), t)  # the counter's range check
-        t0 = t - t % _BLOCK
-        ticks = np.arange(t0, min(t0 + _BLOCK, _T_LIMIT), dtype=np.uint64)
+        t0 = t - t % _BLOCK if ticks == _BLOCK else t
+        steps = np.arange(t0, min(t0 + ticks, _T_LIMIT), dtype=np.uint64)
         words = (np.uint64(field << 56 | r << 44) | (np.asarray(ids, dtype=np.uint64) << np.uint64(24))[None, :]
-                 | ticks[:, None])
+                 | steps[:, None])
         return counter_uniform_words(self._key, words)
 
     def phases(self, t: int, r: int) -> tuple[tuple[int, ...], ...]:
@@ -101,8 +102,20 @@ class TurnSchedule:
         """The order in which a hub's idle drones respond in round r of tick t."""
         if len(drones) < 2:
             return list(drones)
-        top = max(drones)
-        block = self._drone_draws.get((t // _BLOCK, r))
-        if block is None or block.shape[1] <= top:
-            block = self._drone_draws[(t // _BLOCK, r)] = self._block(t, r, _DRONE_ORDER, list(range(max(top + 1, 16))))
-        return sorted(drones, key=block[t % _BLOCK].tolist().__getitem__)
+        return sorted(drones, key=self._drone_draws_at(t, r, max(drones)).__getitem__)
+
+    def _drone_draws_at(self, t: int, r: int, top: int) -> list[float]:
+        """Round r's draws of drones 0..top (at least) at tick t. Every tick has a round 1: its draws
+        are made for a block of ticks at once; a later round's, which few ticks have, for its tick alone."""
+        if self._last_draws[0] == (t, r) and len(self._last_draws[1]) > top:
+            return self._last_draws[1]
+        ids = list(range(max(top + 1, 16)))
+        if r == 1:
+            block = self._drone_draws.get(t // _BLOCK)
+            if block is None or block.shape[1] <= top:
+                block = self._drone_draws[t // _BLOCK] = self._block(t, 1, _DRONE_ORDER, ids)
+            draws = block[t % _BLOCK].tolist()
+        else:
+            draws = self._block(t, r, _DRONE_ORDER, ids, ticks=1)[0].tolist()
+        self._last_draws = ((t, r), draws)
+        return draws
