@@ -37,29 +37,44 @@ def counter_uniform(key: int, word: int) -> float:
     return ((z >> 11) + 0.5) * (1.0 / (1 << 53))
 
 
+def _mix_in_place(z: np.ndarray, scratch: np.ndarray) -> None:
+    """:func:`_mix` of every element, in place (no temporaries: large blocks are memory-bound)."""
+    z += np.uint64(0x9E3779B97F4A7C15)
+    for shift, factor in ((30, 0xBF58476D1CE4E5B9), (27, 0x94D049BB133111EB)):
+        np.right_shift(z, np.uint64(shift), out=scratch)
+        z ^= scratch
+        z *= np.uint64(factor)
+    np.right_shift(z, np.uint64(31), out=scratch)
+    z ^= scratch
+
+
+def _unit(z: np.ndarray) -> np.ndarray:
+    z >>= np.uint64(11)
+    u = z.astype(np.float64)
+    u += 0.5
+    u *= 1.0 / (1 << 53)
+    return u if u.ndim else u[()]
+
+
 def counter_uniform_words(key: int, words: np.ndarray) -> np.ndarray:
     """Vectorised ``counter_uniform(key, word)`` over an array of packed words (equal element by element)."""
     with np.errstate(over="ignore"):
         z = np.asarray(words, dtype=np.uint64) ^ np.uint64(key & _MASK)
+        scratch = np.empty_like(z)
         for _ in range(2):
-            z = z + np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            z = z ^ (z >> np.uint64(31))
-    return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / (1 << 53))
+            _mix_in_place(z, scratch)
+    return _unit(z)
 
 
 def counter_uniform_array(key: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Vectorised ``counter_uniform(key, a, b)`` for integer arrays broadcast together."""
     with np.errstate(over="ignore"):
         z = np.full(np.broadcast(a, b).shape, np.uint64(key & _MASK), dtype=np.uint64)
+        scratch = np.empty_like(z)
         for c in (np.asarray(a).astype(np.uint64), np.asarray(b).astype(np.uint64)):
-            z = z ^ c
-            z = z + np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            z = z ^ (z >> np.uint64(31))
-    return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / (1 << 53))
+            z ^= c
+            _mix_in_place(z, scratch)
+    return _unit(z)
 
 
 def counter_uniform_pair(key: int, a: int, b: int) -> float:
