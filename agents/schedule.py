@@ -41,6 +41,7 @@ class TurnSchedule:
         self._hub_draws: dict[tuple[int, int], list[tuple[int, ...]]] = {}
         self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
         self._last_draws: tuple[tuple[int, int], list[float]] = ((-1, 0), [])
+        self._width = 16  # drones drawn for
 
     def _block(self, t: int, r: int, field: int, ids: list[int], ticks: int = _BLOCK) -> np.ndarray:
         """(ticks, ids) uniforms from the start of the block holding tick t (``ticks=1``: tick t alone):
@@ -109,7 +110,8 @@ class TurnSchedule:
         are made for a block of ticks at once; a later round's, which few ticks have, for its tick alone."""
         if self._last_draws[0] == (t, r) and len(self._last_draws[1]) > top:
             return self._last_draws[1]
-        ids = list(range(max(top + 1, 16)))
+        self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
+        ids = list(range(self._width))
         if r == 1:
             block = self._drone_draws.get(t // _BLOCK)
             if block is None or block.shape[1] <= top:
