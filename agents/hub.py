@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import networkx as nx
 import numpy as np
 
-from agents.infoset import Columns, TaskBook
+from agents.infoset import Columns, TaskBook, read_only
 from agents.policy import IDLE, HubView, Policy
 from agents.schedule import TurnSchedule
 from agents.ties import TieRule
@@ -39,11 +39,6 @@ _NO_DRONES = np.zeros(0, dtype=int)
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
 
 
 class Hub:
@@ -179,11 +174,11 @@ class Hub:
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
                 cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            own = tuple(_read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
+            own = tuple(read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
             self._rows = {1: own}
             blank = _BLANK.get(k)
             if blank is None:
-                blank = _BLANK[k] = tuple(_read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
+                blank = _BLANK[k] = tuple(read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
             self._unclaimed, self._no_pending = blank[:2], blank[2]
             self._task_ids = cols.ids
         return self._cols
@@ -222,11 +217,11 @@ class Hub:
         n = len(drones)
         rows = self._rows.get(n)
         if rows is None:  # shared by this tick's turns: read-only
-            rows = self._rows[n] = tuple(_read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
+            rows = self._rows[n] = tuple(read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
         p_rows, travel_rows = rows
         hubs = self._hub_columns.get(n)
         if hubs is None:
-            hubs = self._hub_columns[n] = _read_only(np.full(n, self.hub))
+            hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
         return HubView(
             t=t,
             drones=np.array(drones),

@@ -23,50 +23,102 @@ from world.travel import Spread, prepared_cdf, prepared_success
 _SCALAR_UP_TO = 24
 
 
-class Columns:
-    """The available packages at one step, in the tie rule's order of preference (by number under
-    ``index``). Arrays, and success probabilities per hub or all at once, are made when first read:
-    a small hub's turn reads only a few of them."""
+def read_only(a: np.ndarray) -> np.ndarray:
+    """``a``, no longer writeable (arrays shared between turns or steps)."""
+    a.flags.writeable = False
+    return a
 
-    def __init__(self, now: float, ids: list[int], rows: list[tuple], n_hubs: int) -> None:
-        self.now = now  # p = F(deadline - now)
+
+class Packages:
+    """The available packages in the tie rule's order of preference (by number under ``index``), with
+    what does not depend on the time: kept from step to step while they stay the same (so read-only).
+    Arrays are made when first read: a small hub's turn reads only a few of them."""
+
+    def __init__(self, ids: list[int], rows: list[tuple], n_hubs: int) -> None:
         self.ids = ids  # package numbers, in order
-        self._rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
+        self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
         self.index = dict(zip(ids, range(len(ids))))  # package number -> column
+        self._mu_of: dict[int, np.ndarray] = {}
+
+    @functools.cached_property
+    def tasks(self) -> np.ndarray:
+        return read_only(np.array(self.ids, dtype=int))
+
+    @functools.cached_property
+    def starts(self) -> np.ndarray:
+        return read_only(np.array([r[0] for r in self.rows], dtype=float))
+
+    @functools.cached_property
+    def deadlines(self) -> np.ndarray:
+        return read_only(np.array([r[1] for r in self.rows], dtype=float))
+
+    def _matrix(self, field: int, dtype) -> np.ndarray:
+        return read_only(np.array([r[field] for r in self.rows], dtype=dtype).reshape(-1, self._h))
+
+    @functools.cached_property
+    def mu(self) -> np.ndarray:
+        return self._matrix(2, float)
+
+    @functools.cached_property
+    def inv(self) -> np.ndarray:
+        return self._matrix(3, float)
+
+    @functools.cached_property
+    def in_range(self) -> np.ndarray:
+        return self._matrix(4, bool)
+
+    def mu_of(self, h: int) -> np.ndarray:
+        column = self._mu_of.get(h)
+        if column is None:
+            if "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
+                column = self.mu[:, h]
+            else:
+                column = read_only(np.array([r[2][h] for r in self.rows], dtype=float))
+            self._mu_of[h] = column
+        return column
+
+
+class Columns:
+    """The available packages at one step (:class:`Packages`) and their success probabilities, per hub
+    or all at once, computed when first read."""
+
+    def __init__(self, now: float, packages: Packages) -> None:
+        self.now = now  # p = F(deadline - now)
+        self.packages = packages
+        self.ids = packages.ids
+        self.index = packages.index
+        self._rows = packages.rows
         self._columns: dict[int, np.ndarray] = {}
 
     @functools.cached_property
     def tasks(self) -> np.ndarray:
         """(K,) package numbers."""
-        return np.array(self.ids, dtype=int)
+        return self.packages.tasks
 
     @functools.cached_property
     def starts(self) -> np.ndarray:
         """(K,) window starts."""
-        return np.array([r[0] for r in self._rows], dtype=float)
+        return self.packages.starts
 
     @functools.cached_property
     def deadlines(self) -> np.ndarray:
         """(K,) window ends."""
-        return np.array([r[1] for r in self._rows], dtype=float)
-
-    def _matrix(self, field: int, dtype) -> np.ndarray:
-        return np.array([r[field] for r in self._rows], dtype=dtype).reshape(-1, self._h)
+        return self.packages.deadlines
 
     @functools.cached_property
     def mu(self) -> np.ndarray:
         """(K, H) mean travel time from each hub, minutes (inf: unreachable)."""
-        return self._matrix(2, float)
+        return self.packages.mu
 
     @functools.cached_property
     def _inv(self) -> np.ndarray:
-        return self._matrix(3, float)
+        return self.packages.inv
 
     @functools.cached_property
     def in_range(self) -> np.ndarray:
         """(K, H) whether each hub senses each package."""
-        return self._matrix(4, bool)
+        return self.packages.in_range
 
     @functools.cached_property
     def p(self) -> np.ndarray:
@@ -75,9 +127,7 @@ class Columns:
 
     def mu_of(self, h: int) -> np.ndarray:
         """(K,) column h of :attr:`mu`."""
-        if "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
-            return self.mu[:, h]
-        return np.array([r[2][h] for r in self._rows], dtype=float)
+        return self.packages.mu_of(h)
 
     def p_of(self, h: int) -> np.ndarray:
         """(K,) success probability of a drone of hub index h (0-based): column h of :attr:`p`."""
@@ -112,7 +162,7 @@ class TaskBook:
         self._spread = spread
         self._ties = ties
         self._rows: dict[int, tuple] = {}  # package -> (start, deadline, mu row, inverse half-width row, in range row)
-        self._sorted: tuple[list[int], list[tuple]] | None = None  # the rows by package number, until they change
+        self._sorted: Packages | None = None  # the rows by package number, until they change
         self._earliest = np.inf  # the earliest deadline known
         self.attempted: set[int] = set()
 
@@ -158,10 +208,11 @@ class TaskBook:
         self.available(t)
         if self._sorted is None:
             ids = sorted(self._rows)
-            self._sorted = (ids, [self._rows[k] for k in ids])
-        ids, chosen = self._sorted
-        order = self._ties.order(t, ids, [r[1] for r in chosen])
+            self._sorted = Packages(ids, [self._rows[k] for k in ids], self._scenario.n_hubs)
+        packages = self._sorted
+        order = self._ties.order(t, packages.ids, [r[1] for r in packages.rows])
         if order is not None:
-            ids, chosen = [ids[i] for i in order], [chosen[i] for i in order]
+            packages = Packages([packages.ids[i] for i in order], [packages.rows[i] for i in order],
+                                self._scenario.n_hubs)
         # p is evaluated at `now`: the current tick, or 0 for the reference's absolute deadline
-        return Columns(0 if self._absolute else t, ids, chosen, self._scenario.n_hubs)
+        return Columns(0 if self._absolute else t, packages)
