@@ -111,13 +111,12 @@ class TurnSchedule:
         if self._last_draws[0] == (t, r) and len(self._last_draws[1]) > top:
             return self._last_draws[1]
         self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
-        ids = list(range(self._width))
         if r == 1:
             block = self._drone_draws.get(t // _BLOCK)
             if block is None or block.shape[1] <= top:
-                block = self._drone_draws[t // _BLOCK] = self._block(t, 1, _DRONE_ORDER, ids)
+                block = self._drone_draws[t // _BLOCK] = self._block(t, 1, _DRONE_ORDER, list(range(self._width)))
             draws = block[t % _BLOCK].tolist()
         else:
-            draws = self._block(t, r, _DRONE_ORDER, ids, ticks=1)[0].tolist()
+            draws = self._block(t, r, _DRONE_ORDER, list(range(self._width)), ticks=1)[0].tolist()
         self._last_draws = ((t, r), draws)
         return draws
