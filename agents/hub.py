@@ -36,6 +36,7 @@ from world.scenario import Scenario
 from world.travel import Spread
 
 _NO_DRONES = np.zeros(0, dtype=int)
+_ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
@@ -222,6 +223,12 @@ class Hub:
         hubs = self._hub_columns.get(n)
         if hubs is None:
             hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
+        if self._choice:
+            current = np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones])
+        else:  # the tick's first round: all idle
+            current = _ALL_IDLE.get(n)
+            if current is None:
+                current = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
         return HubView(
             t=t,
             drones=np.array(drones),
@@ -231,7 +238,7 @@ class Hub:
             deadlines=cols.deadlines,
             travel=travel_rows,
             p=p_rows,
-            current=np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones]),
+            current=current,
             claim_best=claim_best,
             claim_fail=claim_fail,
             pending_drones=pending_drones,
