@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import networkx as nx
 import numpy as np
 
-from agents.infoset import Columns, TaskBook
+from agents.infoset import Columns, TaskBook, read_only
 from agents.policy import IDLE, HubView, Policy
 from agents.schedule import TurnSchedule
 from agents.ties import TieRule
@@ -36,6 +36,7 @@ from world.scenario import Scenario
 from world.travel import Spread
 
 _NO_DRONES = np.zeros(0, dtype=int)
+_ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
@@ -48,6 +49,7 @@ class Hub:
         """``hub_of``: each drone's hub (drone 0, 1, ...)."""
         self.hub = hub
         self._comm = CommSchedule.of(graph)
+        self._scheduled = self._comm.scheduled
         self._period = 0
         self.observed = self._comm.observed(hub, 0)
         self._fleets = {g: frozenset(d for d, h in enumerate(hub_of) if h == g) for g in set(hub_of)}
@@ -62,6 +64,7 @@ class Hub:
         self._peer_proposals: dict[int, dict[tuple[int, int], Choices]] = {}  # t -> (hub, round) -> choices
         self._choice: dict[int, int] = {}
         self._cols: Columns | None = None
+        self._hub_columns: dict[int, np.ndarray] = {}  # n -> read-only (n,) of this hub
         self._plannable: bool | None = None  # whether this tick has an idle drone and an available package
         self._absent: frozenset[int] = frozenset()  # observed hubs out of this tick (dead or silent)
         self.last_round = 0  # the last round this hub took its turn in, this tick
@@ -71,7 +74,7 @@ class Hub:
         """Take the tick's report; returns the status to publish to observers, if the policy reads
         statuses (only one that plans for peers does: the others would only pay for the messages)."""
         self.t = report.t
-        if self._comm.scheduled and self._comm.period(report.t) != self._period:
+        if self._scheduled and self._comm.period(report.t) != self._period:
             self._period = self._comm.period(report.t)
             self.observed = self._comm.observed(self.hub, self._period)
             self._peers = tuple(sorted(self.observed))
@@ -172,16 +175,13 @@ class Hub:
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
                 cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            # shared, read-only arrays of this tick (per number of drones): a policy copies before it writes
-            own = (cols.p_of(self.hub - 1)[None, :], cols.mu[None, :, self.hub - 1])
+            own = tuple(read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
             self._rows = {1: own}
             blank = _BLANK.get(k)
             if blank is None:
-                blank = _BLANK[k] = (np.zeros(k), np.ones(k), np.zeros((0, k)))
-                for a in blank:
-                    a.flags.writeable = False
+                blank = _BLANK[k] = tuple(read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
             self._unclaimed, self._no_pending = blank[:2], blank[2]
-            self._task_ids = cols.tasks.tolist()
+            self._task_ids = cols.ids
         return self._cols
 
     def _can_plan(self, t: int) -> bool:
@@ -217,19 +217,28 @@ class Hub:
         index = cols.index
         n = len(drones)
         rows = self._rows.get(n)
-        if rows is None:
-            rows = self._rows[n] = tuple(np.broadcast_to(a, (n, k)) for a in self._rows[1])
+        if rows is None:  # shared by this tick's turns: read-only
+            rows = self._rows[n] = tuple(read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
         p_rows, travel_rows = rows
+        hubs = self._hub_columns.get(n)
+        if hubs is None:
+            hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
+        if self._choice:
+            current = np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones])
+        else:  # the tick's first round: all idle
+            current = _ALL_IDLE.get(n)
+            if current is None:
+                current = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
         return HubView(
             t=t,
             drones=np.array(drones),
-            hubs=np.full(n, self.hub),
+            hubs=hubs,
             tasks=cols.tasks,
             starts=cols.starts,
             deadlines=cols.deadlines,
             travel=travel_rows,
             p=p_rows,
-            current=np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones]),
+            current=current,
             claim_best=claim_best,
             claim_fail=claim_fail,
             pending_drones=pending_drones,

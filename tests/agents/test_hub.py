@@ -7,7 +7,8 @@ from comms.local import run_episode
 
 @pytest.mark.parametrize("policy,graph", [("ibr", "complete"), ("ibr", "gamma3"), ("hungarian", "ring"),
                                           ("edd", "star")])
-def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, policy, graph):
+def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, every_proposal_delivered,
+                                                                           policy, graph):
     """The Zenoh hubs act when Hub.ready says so; it must never wait for something the sequential
     turn order would not have delivered by then (that would deadlock the deployment)."""
     turns = []
