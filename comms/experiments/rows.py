@@ -1,7 +1,10 @@
 """The tidy table of a sweep: one row per (cell, trial) with every parameter and every result.
 
 A trial's results (:func:`trial_record`) are what the cache keeps; a row adds the cell's identity and
-its configuration, flattened (``scoba.max_tasks`` becomes ``scoba_max_tasks``).
+its configuration, flattened (``scoba.max_tasks`` becomes ``scoba_max_tasks``), and, in a sweep with
+``clairvoyant = true``, the clairvoyant optimum of the trial's world (:func:`optimum_record`, cached
+apart: every cell on the same world and seed shares it, so a policy's deliveries over it are paired
+per trial). A column a table was written without reads as not measured (nan; 0 steps).
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,13 +24,21 @@ from world.config import SimulationConfig
 from world.optimum import poa_summary
 from world.world import EpisodeResult
 
+if TYPE_CHECKING:  # world.clairvoyant needs OR-Tools (the optimum extra), which reading a table does not
+    from world.clairvoyant import Clairvoyant
+
 IDENTITY = ("sweep", "panel", "parameter", "value", "policy", "graph", "undirected", "gamma", "gamma_mean", "cell")
 RESULTS = ("packages", "delivered", "late", "frac_late", "wasted_trips", "too_late_arrivals", "dispatches",
            "rejected", "planning_steps", "step_time_total_s", "step_time_mean_s", "step_time_median_s",
            "step_time_max_s", "rounds_mean", "rounds_max", "wall_time_s", "poa_mean", "poa_p5", "poa_min", "poa_steps",
            "timed_on")
+# the trial's world solved by world.clairvoyant (nan when the sweep does not ask for it): the best plan's
+# deliveries, its proven bound, whether proven optimal within the time limit, and the solve time
+CLAIRVOYANT = ("optimum", "optimum_bound", "optimum_proven", "optimum_solve_time_s")
 # what depends on the machine that ran the trial (named by timed_on), not on the configuration alone
-TIMING = ("step_time_total_s", "step_time_mean_s", "step_time_median_s", "step_time_max_s", "wall_time_s", "timed_on")
+# (an optimum not proven within its time limit depends on it too)
+TIMING = ("step_time_total_s", "step_time_mean_s", "step_time_median_s", "step_time_max_s", "wall_time_s", "timed_on",
+          "optimum_solve_time_s")
 _INTEGER_RESULTS = {"packages", "delivered", "late", "wasted_trips", "too_late_arrivals", "dispatches", "rejected",
                     "planning_steps", "rounds_max", "poa_steps"}
 
@@ -51,7 +62,9 @@ def _config_columns(config: SimulationConfig) -> dict[str, Any]:
 
 
 CONFIG = tuple(_config_columns(Config()))
-COLUMNS = IDENTITY + CONFIG + ("trial",) + RESULTS
+COLUMNS = IDENTITY + CONFIG + ("trial",) + RESULTS + CLAIRVOYANT
+# what a table written before a column existed reads in its place
+_NOT_MEASURED = {c: math.nan for c in ("poa_mean", "poa_p5", "poa_min") + CLAIRVOYANT} | {"poa_steps": 0}
 _TEXT = {"sweep", "panel", "parameter", "value", "policy", "graph", "cell", "conflict", "spread",
          "planner_spread", "welfare", "ties", "timed_on", "schedule"}
 
@@ -84,13 +97,21 @@ def trial_record(result: EpisodeResult, timed_on: str) -> dict[str, Any]:
     }
 
 
-def row(sweep: str, cell: Cell, trial: int, record: dict[str, Any]) -> dict[str, Any]:
+def optimum_record(answer: Clairvoyant) -> dict[str, Any]:
+    """One trial's clairvoyant optimum, as cached and as the row's optimum columns."""
+    return {"optimum": answer.delivered, "optimum_bound": answer.bound, "optimum_proven": answer.proven,
+            "optimum_solve_time_s": answer.solve_time_s}
+
+
+def row(sweep: str, cell: Cell, trial: int, record: dict[str, Any],
+        optimum: dict[str, Any] | None = None) -> dict[str, Any]:
     config = cell.config
     identity = {"sweep": sweep, "panel": cell.panel, "parameter": cell.parameter, "value": cell.value,
                 "policy": cell.policy, "graph": cell.graph, "undirected": config.undirected,
                 "gamma": graphs.gamma(config.comm_graph()),
                 "gamma_mean": float(np.mean(config.comm_schedule().gammas(config.horizon))), "cell": cell.key}
-    return identity | _config_columns(config) | {"trial": trial} | {k: record[k] for k in RESULTS}
+    return (identity | _config_columns(config) | {"trial": trial} | {k: record[k] for k in RESULTS}
+            | {k: math.nan if optimum is None else optimum[k] for k in CLAIRVOYANT})
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -117,8 +138,9 @@ def _parse(column: str, text: str) -> Any:
 
 
 def read_csv(path: Path) -> list[dict[str, Any]]:
-    """The table; a setting added since it was written reads as its default (which the older code ran)."""
-    defaults = _config_columns(Config())
+    """The table; a setting added since it was written reads as its default (which the older code ran),
+    a result added since as not measured."""
+    defaults = _config_columns(Config()) | _NOT_MEASURED
     with path.open(newline="") as f:
         return [defaults | {k: _parse(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
 

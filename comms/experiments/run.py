@@ -4,7 +4,9 @@ each finished cell cached on disk by this process (workers only compute).
 The cache holds one JSON file per distinct configuration, named by its hash (so changing any setting
 recomputes the cell, and cells of different panels with the same configuration run once), written to
 a temporary file and renamed: an interrupted sweep leaves only whole cells, and the next run resumes
-with the first missing one. ``--quick`` has its own cache folder and output names.
+with the first missing one. ``--quick`` has its own cache folder and output names. With
+``clairvoyant = true``, the clairvoyant optima of each distinct world's trials are one more file
+(``clairvoyant-<hash>.json``, by the world's settings and the time limit), run on the same executor.
 
 A sweep writes, in its output folder, ``<name>.csv`` (one row per cell and trial), the figure as
 ``<name>.png`` and ``<name>.svg``, and ``<name>.sweep.json`` (the sweep's definition and how the run
@@ -24,7 +26,7 @@ from typing import Any
 
 from comms.cluster import Executor, LocalPool
 from comms.experiments import rows
-from comms.experiments.sweep import Sweep, cells, config_key
+from comms.experiments.sweep import Sweep, SweepError, cells, description_key, world_settings
 from comms.local import run_episode
 from world.config import SimulationConfig
 
@@ -39,48 +41,83 @@ def _write_atomically(path: Path, text: str) -> None:
 
 
 class Cache:
-    """Finished cells: per configuration, the results of its trials in trial order."""
+    """Finished batches: per description (a configuration), the records of its trials in trial order;
+    ``prefix`` names a kind of batch, ``columns`` what each record must hold."""
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, prefix: str = "", columns: tuple[str, ...] = rows.RESULTS) -> None:
         self.folder = folder
+        self.prefix = prefix
+        self.columns = columns
 
-    def _path(self, config: SimulationConfig) -> Path:
-        return self.folder / f"{config_key(config)}.json"
+    def _path(self, description: dict[str, Any]) -> Path:
+        return self.folder / f"{self.prefix}{description_key(description)}.json"
 
-    def get(self, config: SimulationConfig) -> list[dict[str, Any]] | None:
+    def get(self, description: dict[str, Any], trials: int) -> list[dict[str, Any]] | None:
         try:
-            data = json.loads(self._path(config).read_text())
+            data = json.loads(self._path(description).read_text())
         except (FileNotFoundError, json.JSONDecodeError):
             return None
-        if data.get("config") != config.model_dump(mode="json") or len(data.get("trials", ())) != config.trials:
+        if data.get("config") != description or len(data.get("trials", ())) != trials:
             return None
-        if not all(r.keys() >= set(rows.RESULTS) for r in data["trials"]):  # cached before a column was added
+        if not all(r.keys() >= set(self.columns) for r in data["trials"]):  # cached before a column was added
             return None
         return data["trials"]
 
-    def put(self, config: SimulationConfig, records: list[dict[str, Any]]) -> None:
+    def put(self, description: dict[str, Any], records: list[dict[str, Any]]) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
-        _write_atomically(self._path(config), json.dumps({"config": config.model_dump(mode="json"), "trials": records}))
+        _write_atomically(self._path(description), json.dumps({"config": description, "trials": records}))
 
 
-def _trial(job: tuple[SimulationConfig, int]) -> dict[str, Any]:
-    return rows.trial_record(run_episode(*job), socket.gethostname())
+@dataclass(frozen=True)
+class Batch:
+    """The jobs of one cache entry: a configuration's trials, or the clairvoyant optima of a world's trials."""
+
+    cache: Cache
+    description: dict[str, Any]
+    config: SimulationConfig
+    time_limit_s: float | None = None  # None: run the episodes; else solve the worlds
+
+    def jobs(self) -> list[tuple[SimulationConfig, int, float | None]]:
+        return [(self.config, trial, self.time_limit_s) for trial in range(self.config.trials)]
+
+    def cached(self) -> list[dict[str, Any]] | None:
+        return self.cache.get(self.description, self.config.trials)
 
 
-def run_cells(pending: Iterable[SimulationConfig], cache: Cache, executor: Executor,
-              progress: Callable[[int, int], None] | None = None) -> int:
-    """Run the trials of every pending configuration, caching each as soon as its last trial is in
-    (in whatever order the executor finishes them); returns the number of trials run."""
+def episodes(cache: Cache, config: SimulationConfig) -> Batch:
+    return Batch(cache, config.model_dump(mode="json"), config)
+
+
+def optima(cache: Cache, config: SimulationConfig, time_limit_s: float) -> Batch:
+    """The clairvoyant optima of the configuration's worlds (shared by every configuration on them)."""
+    return Batch(cache, {"world": world_settings(config), "time_limit_s": time_limit_s}, config, time_limit_s)
+
+
+def _job(job: tuple[SimulationConfig, int, float | None]) -> dict[str, Any]:
+    config, trial, time_limit_s = job
+    if time_limit_s is None:
+        return rows.trial_record(run_episode(config, trial), socket.gethostname())
+    from agents import setup
+    from world.clairvoyant import solve
+
+    return rows.optimum_record(solve(setup.world(config, trial), config.horizon, time_limit_s=time_limit_s,
+                                     seed=config.seed))
+
+
+def run_cells(pending: Iterable[Batch], executor: Executor, progress: Callable[[int, int], None] | None = None) -> int:
+    """Run the jobs of every pending batch, caching each as soon as its last trial is in (in whatever
+    order the executor finishes them); returns the number of jobs run."""
     pending = list(pending)
-    jobs = [(config, trial) for config in pending for trial in range(config.trials)]
-    cell_of = [k for k, config in enumerate(pending) for _ in range(config.trials)]
-    finished: dict[int, dict[int, dict[str, Any]]] = {}  # a configuration's records so far, by trial
-    for n, (i, record) in enumerate(executor.run(_trial, jobs), 1):
-        (config, trial), k = jobs[i], cell_of[i]
+    jobs = [job for batch in pending for job in batch.jobs()]
+    batch_of = [k for k, batch in enumerate(pending) for _ in range(batch.config.trials)]
+    finished: dict[int, dict[int, dict[str, Any]]] = {}  # a batch's records so far, by trial
+    for n, (i, record) in enumerate(executor.run(_job, jobs), 1):
+        trial, k = jobs[i][1], batch_of[i]
         records = finished.setdefault(k, {})
         records[trial] = record
-        if len(records) == config.trials:
-            cache.put(config, [records[t] for t in range(config.trials)])
+        batch = pending[k]
+        if len(records) == batch.config.trials:
+            batch.cache.put(batch.description, [records[t] for t in range(batch.config.trials)])
             del finished[k]
         if progress:
             progress(n, len(jobs))
@@ -105,6 +142,9 @@ class SweepRun:
     csv: str
     figures: list[str]
     executor: str  # where the trials ran; each trial's timing columns were measured on its timed_on host
+    worlds: int = 0  # distinct worlds solved for their clairvoyant optima (clairvoyant = true)
+    worlds_run: int = 0  # of which computed by this invocation
+    optima_solved: int = 0  # trials' worlds solved by this invocation
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -120,31 +160,50 @@ def run_sweep(sweep: Sweep, out: Path, *, quick: bool = False, workers: int | No
     table, the figure and the run's description (unless nothing ran and they are already there for
     this very sweep)."""
     started = time.perf_counter()
+    if sweep.clairvoyant:
+        try:
+            import ortools  # noqa: F401
+        except ImportError:
+            raise SweepError(f"sweep {sweep.name}: clairvoyant = true needs OR-Tools: pip install -e '.[optimum]'") from None
     executor = executor or LocalPool(workers)
     out.mkdir(parents=True, exist_ok=True)
     all_cells = cells(sweep, quick)
-    distinct = {cell.key: cell.config for cell in all_cells}
-    cache = Cache(out / ("cache-quick" if quick else "cache"))
-    pending = [config for config in distinct.values() if cache.get(config) is None]
-    trials_run = run_cells(pending, cache, executor, progress) if pending else 0
+    folder = out / ("cache-quick" if quick else "cache")
+    cache = Cache(folder)
+    batches = {cell.key: episodes(cache, cell.config) for cell in all_cells}
+    distinct = {key: b.config for key, b in batches.items()}
+    optimum_of: dict[str, Batch] = {}  # per cell, its worlds' clairvoyant optima
+    if sweep.clairvoyant:
+        solutions = Cache(folder, "clairvoyant-", rows.CLAIRVOYANT)
+        for cell in all_cells:
+            optimum_of[cell.key] = optima(solutions, cell.config, sweep.clairvoyant_time_limit_s)
+    worlds = {description_key(b.description): b for b in optimum_of.values()}
+    pending = [b for b in batches.values() if b.cached() is None]
+    pending_worlds = [b for b in worlds.values() if b.cached() is None]
+    jobs_run = run_cells(pending + pending_worlds, executor, progress) if pending or pending_worlds else 0
+    trials_run = sum(b.config.trials for b in pending)
     name = stem(sweep, quick)
     csv_path, meta_path = out / f"{name}.csv", out / f"{name}{META_SUFFIX}"
     figure_paths = [out / f"{name}.{fmt}" for fmt in FIGURE_FORMATS]
     definition = sweep.model_dump(mode="json")
     fingerprint = hashlib.sha256(json.dumps([definition, sorted(distinct)]).encode()).hexdigest()[:16]
     previous = _read_meta(meta_path)
-    up_to_date = (not pending and previous.get("fingerprint") == fingerprint
+    up_to_date = (not pending and not pending_worlds and previous.get("fingerprint") == fingerprint
                   and all(p.is_file() for p in [csv_path, *figure_paths]))
 
     def outcome(n_rows: int) -> SweepRun:
         return SweepRun(sweep.name, quick, len(all_cells), len(distinct), len(pending), len(distinct) - len(pending),
                         trials_run, n_rows, time.perf_counter() - started, executor.cores, not up_to_date,
-                        csv_path.name, [p.name for p in figure_paths], executor.name)
+                        csv_path.name, [p.name for p in figure_paths], executor.name, len(worlds),
+                        len(pending_worlds), jobs_run - trials_run)
 
     if up_to_date:
         return outcome(previous["rows"])
-    table = [rows.row(sweep.name, cell, trial, record)
-             for cell in all_cells for trial, record in enumerate(cache.get(cell.config))]
+    table = []
+    for cell in all_cells:
+        solved = optimum_of[cell.key].cached() if sweep.clairvoyant else None
+        table += [rows.row(sweep.name, cell, trial, record, solved[trial] if solved else None)
+                  for trial, record in enumerate(batches[cell.key].cached())]
     rows.write_csv(csv_path, table)
     # imported here: matplotlib costs a second, which neither an up-to-date sweep nor a worker needs
     from comms.experiments import plots

@@ -9,6 +9,11 @@ loaded, so a misspelt key or an unknown parameter fails before any work starts.
 Settings are layered: ``[base]``, then (for ``--quick``) ``[quick]``, then the panel's ``settings``,
 then the value's, then the sweep's axes: policy, graph, tie rule, trials and seed. The figure shows the
 first tie rule listed; the report judges the paper's claims under each.
+
+With ``clairvoyant = true`` every trial's world is also solved for its clairvoyant optimum
+(world/clairvoyant.py, ``clairvoyant_time_limit_s`` per trial), once per distinct world: the cells that
+differ only in what the hubs do (policy, graph, tie rule, the planners' settings) share it
+(:func:`world_settings`).
 """
 
 from __future__ import annotations
@@ -112,8 +117,28 @@ class Cell:
 
 def config_key(config: SimulationConfig) -> str:
     """A hash of everything that determines a batch of trials: equal keys, equal results."""
-    text = json.dumps(config.model_dump(mode="json"), sort_keys=True)
+    return description_key(config.model_dump(mode="json"))
+
+
+def description_key(description: dict[str, Any]) -> str:
+    text = json.dumps(description, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# what only the hubs read: the world's packages, hubs, sensing regions and flight times do not depend on it
+_HUBS_ONLY = {"policy", "graph", "undirected", "schedule", "planner_spread", "welfare", "max_rounds", "ties", "poa"}
+_PLANNER_SWITCHES = {"planner_half_width", "at_least_one_welfare", "absolute_deadline_p", "edd_ignores_p",
+                     "edd_latest_deadline", "scoba_unit_backup"}
+
+
+def world_settings(config: SimulationConfig) -> dict[str, Any]:
+    """The settings that determine an episode's world (everything but what only the hubs read: equal
+    settings, equal packages and flight times for every trial). A setting not known to be the hubs'
+    alone stays in, so that a new one can only make two cells' worlds differ, never wrongly equal."""
+    out = {k: v for k, v in config.model_dump(mode="json").items()
+           if k not in _HUBS_ONLY and k not in registry.POLICIES}
+    out["reference"] = {k: on for k, on in out["reference"].items() if k not in _PLANNER_SWITCHES}
+    return out
 
 
 class Sweep(BaseModel):
@@ -134,6 +159,10 @@ class Sweep(BaseModel):
     paper_code_late: dict[str, list[float]] = Field(default_factory=dict, description="an ablation's target: "
                                                            "the fraction late the paper's code measured, per policy "
                                                            "(the first figure is the one the gap is measured to)")
+    clairvoyant: bool = Field(False, description="also solve every trial's world for the most packages a "
+                              "clairvoyant fleet could deliver (needs the optimum extra)")
+    clairvoyant_time_limit_s: float = Field(10.0, gt=0.0, le=3600.0, description="CP-SAT's time per trial; past "
+                                            "it, the best plan and its bound")
     base: dict[str, Any] = Field(default_factory=dict, description="settings of every cell (as --config)")
     quick: Quick = Quick()
     panels: list[Panel] = Field(min_length=1)
