@@ -79,11 +79,21 @@ def cmd_report(args: argparse.Namespace) -> int:
     folder = Path(args.dir)
     if not folder.is_dir():
         raise ConfigError(f"{args.dir} is not a folder")
-    path, claims = write_report(folder)
+    path, claims, of_optimum = write_report(folder)
     counts = {h: sum(c.holds == h for c in claims) for h in ("yes", "partly", "no")}
+    if args.json:
+        print(json.dumps({"report": str(path), "counts": counts,
+                          "claims": [{"sweep": c.figure, "ties": c.ties, "claim": c.claim, "rule": c.rule,
+                                      "measured": c.measured, "holds": c.holds} for c in claims],
+                          "of_optimum": of_optimum}))
+        return 0
     print(f"wrote {path}: {len(claims)} claims, {counts['yes']} hold, {counts['partly']} partly, {counts['no']} do not")
     for c in claims:
         print(f"  {c.holds:<7}{c.figure}: {c.claim}")
+    for e in of_optimum:
+        print(f"  {e['sweep']} {e['panel']} {e['value']} {e['policy']} on {e['graph']} ({e['ties']}): delivered "
+              f"{e['fraction_mean']:.3f} [{e['fraction_ci95_low']:.3f}, {e['fraction_ci95_high']:.3f}] of the "
+              f"clairvoyant optimum, {e['proven_fraction']:.0%} proven")
     return 0
 
 
@@ -145,7 +155,12 @@ def _sweep(sub: argparse._SubParsersAction) -> None:
 def _report(sub: argparse._SubParsersAction) -> None:
     rpt = sub.add_parser("report", help="the paper's claims against the sweeps in a folder, as Markdown",
                          description="Write DIR/report.md from the sweeps found in DIR or its subfolders: each of the "
-                         "paper's claims with the measured figures and whether it holds, and paired comparisons "
-                         "on common random numbers (mean difference and 95%% interval).")
+                         "paper's claims with the measured figures and whether it holds, paired comparisons "
+                         "on common random numbers (mean difference and 95%% interval), and for a sweep run with "
+                         "clairvoyant = true each cell's deliveries as a fraction of its trials' clairvoyant optima.")
     rpt.add_argument("dir", metavar="DIR", help="the --out folder of 'mrta sweep' (or a folder of such folders)")
+    rpt.add_argument("--json", action="store_true", help="print what was written as one JSON object: 'report' "
+                     "(its path), 'counts', 'claims' and 'of_optimum' (per tie rule and cell of a sweep run with "
+                     "clairvoyant = true: deliveries as a fraction of the clairvoyant optimum, mean and 95%% interval "
+                     "over the trials)")
     rpt.set_defaults(func=cmd_report)

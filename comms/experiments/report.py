@@ -1,15 +1,18 @@
 """``mrta report DIR``: the paper's claims against the sweeps found in DIR, as Markdown beside the
-figures (``DIR/report.md``)."""
+figures (``DIR/report.md``), and, for a sweep run with ``clairvoyant = true``, each cell's deliveries as
+a fraction of its trials' clairvoyant optima."""
 
 from __future__ import annotations
 
 import os
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from comms.experiments import ablation, claims, rows
+from agents import registry
+from comms.experiments import ablation, claims, rows, stats
 from comms.experiments.run import find_runs
-from comms.experiments.sweep import SweepError
+from comms.experiments.sweep import Sweep, SweepError
 
 REPORT = "report.md"
 
@@ -55,7 +58,37 @@ def _ablation_sections(sweep, full: list[dict[str, Any]]) -> list[str]:
     ]
 
 
-def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
+def of_optimum(sweep: Sweep, full: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per tie rule and cell whose trials were solved: the cell and :class:`stats.OfOptimum`'s figures."""
+    out = []
+    for ties in sweep.ties:
+        for (panel, value, policy, graph), cell_rows in stats.by_cell(rows.under_rule(full, ties)).items():
+            s = stats.of_optimum(cell_rows)
+            if s is not None:
+                out.append({"sweep": sweep.name, "ties": ties, "panel": panel, "value": value, "policy": policy,
+                            "graph": graph} | asdict(s))
+    return out
+
+
+def _of_optimum_table(entries: list[dict[str, Any]]) -> list[str]:
+    return _table([{
+        "ties": e["ties"], "panel": e["panel"], "value": e["value"], "policy": registry.label(e["policy"]),
+        "graph": e["graph"], "trials": str(e["trials"]),
+        "delivered / optimum": f"{e['fraction_mean']:.3f} [{e['fraction_ci95_low']:.3f}, {e['fraction_ci95_high']:.3f}]",
+        "delivered / bound": (f"{e['fraction_of_bound_mean']:.3f} [{e['fraction_of_bound_ci95_low']:.3f}, "
+                              f"{e['fraction_of_bound_ci95_high']:.3f}]"),
+        "delivered": f"{e['delivered_mean']:.1f}", "optimum (bound)": f"{e['optimum_mean']:.1f} ({e['bound_mean']:.1f})",
+        "proven": f"{e['proven_fraction']:.0%}", "solve time": f"{e['solve_time_mean_s']:.2f} s",
+    } for e in entries])
+
+
+class Written(NamedTuple):
+    path: Path
+    claims: list[claims.Claim]
+    of_optimum: list[dict[str, Any]]  # of_optimum's entries of every sweep run with clairvoyant = true
+
+
+def write_report(folder: Path) -> Written:
     """Write ``folder/report.md`` from every sweep whose results lie in ``folder`` or a subfolder."""
     found = find_runs(folder)
     if not found:
@@ -63,6 +96,7 @@ def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
     judged: list[claims.Claim] = []
     sections: list[str] = []
     ranks: list[dict[str, str]] = []
+    optimum: list[dict[str, Any]] = []
     for sweep, meta, where in found:
         full = rows.read_csv(where / meta["csv"])
         judged += claims.judge(sweep, full)
@@ -72,6 +106,17 @@ def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
         rules = (f" Figure and tables below: tie rule `{sweep.ties[0]}`; the claims are judged under each of "
                  f"{', '.join(f'`{t}`' for t in sweep.ties)}." if len(sweep.ties) > 1 else f" Tie rule `{sweep.ties[0]}`.")
         sections += [f"## {sweep.name}: {sweep.title}", "", _run_line(meta) + rules, "", f"![{sweep.name}]({figure})", ""]
+        entries = of_optimum(sweep, full)
+        optimum += entries
+        if entries:
+            sections += [
+                "### Packages delivered as a fraction of the clairvoyant optimum (per trial, mean [95% CI])", "",
+                f"The optimum of each trial's world (world/clairvoyant.py, CP-SAT, {sweep.clairvoyant_time_limit_s:g} s "
+                "per trial): the most packages a fleet knowing every package and every flight time in advance could "
+                "deliver, on the same seeds as the policies, so each trial's ratio is paired. 'optimum': the best plan "
+                "found; 'bound': its proven upper bound, equal on the proven trials; delivered / bound is at most 1 "
+                "by construction, delivered / optimum only on proven trials.", "",
+                *_of_optimum_table(entries)]
         if sweep.figure == "ablation":
             sections += _ablation_sections(sweep, full)
         if sweep.figure == "ratio-to-first":
@@ -127,4 +172,4 @@ def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
     tmp = path.with_name(REPORT + ".tmp")
     tmp.write_text(text)
     tmp.replace(path)
-    return path, judged
+    return Written(path, judged, optimum)

@@ -71,3 +71,41 @@ def efficiency_ratio(welfare: list[float], reference: list[float]) -> Ratio:
     se = float(math.sqrt(((a - ratio * b) ** 2).sum() / (n - 1) / n) / b.mean()) if n > 1 else 0.0
     half = t95(n) * se if se > 0 else 0.0
     return Ratio(ratio, ratio - half, ratio + half, n)
+
+
+@dataclass(frozen=True)
+class OfOptimum:
+    """A cell's deliveries against its trials' clairvoyant optima (same worlds, paired per trial)."""
+
+    trials: int
+    delivered_mean: float
+    optimum_mean: float  # the best plan's deliveries
+    bound_mean: float  # the proven bound (= the optimum on a proven trial)
+    proven_fraction: float
+    solve_time_mean_s: float
+    fraction_mean: float  # mean over trials of delivered / optimum
+    fraction_ci95_low: float
+    fraction_ci95_high: float
+    fraction_of_bound_mean: float  # mean over trials of delivered / bound: at most 1 by construction
+    fraction_of_bound_ci95_low: float
+    fraction_of_bound_ci95_high: float
+
+
+def _mean_ci(values: list[float]) -> tuple[float, float, float]:
+    mean, sem = mean_sem(values)
+    half = t95(len(values)) * sem if sem > 0 else 0.0
+    return mean, mean - half, mean + half
+
+
+def of_optimum(cell_rows: list[Row]) -> OfOptimum | None:
+    """Per trial delivered / optimum and delivered / bound, their means and 95 % intervals (t), over the
+    trials whose best plan delivers something (nan, not measured, is not > 0); None when there are none."""
+    solved = [r for r in cell_rows if r["optimum"] > 0]
+    if not solved:
+        return None
+    fraction = _mean_ci([r["delivered"] / r["optimum"] for r in solved])
+    of_bound = _mean_ci([r["delivered"] / r["optimum_bound"] for r in solved])
+    return OfOptimum(len(solved), float(np.mean([r["delivered"] for r in solved])),
+                     float(np.mean([r["optimum"] for r in solved])), float(np.mean([r["optimum_bound"] for r in solved])),
+                     float(np.mean([r["optimum_proven"] is True for r in solved])),
+                     float(np.mean([r["optimum_solve_time_s"] for r in solved])), *fraction, *of_bound)

@@ -124,7 +124,7 @@ def test_a_quick_sweep_writes_its_table_and_figure(quick, name):
     table = rows.read_csv(out / f"{name}-quick.csv")
     assert len(table) == EXPANSION[name][0] * QUICK_TRIALS
     header = (out / f"{name}-quick.csv").read_text().splitlines()[0].split(",")
-    assert header == list(rows.COLUMNS) and len(header) == 54 + len(SWITCHES) and {"ties", "gamma_mean", "schedule"} <= set(header)
+    assert header == list(rows.COLUMNS) and len(header) == 58 + len(SWITCHES) and {"ties", "gamma_mean", "schedule"} <= set(header)
     for field in set(SimulationConfig.model_fields) - {"scoba", "reference"}:
         assert field in header
     assert {f"reference_{k}" for k in SWITCHES} <= set(header)
@@ -189,7 +189,7 @@ def test_efficiency_ratio_and_paired_differences():
 
 
 def test_the_report_lists_every_claim(quick):
-    path, judged = write_report(quick)
+    path, judged, _ = write_report(quick)
     text = path.read_text()
     assert path == quick / "report.md"
     assert {c.figure for c in judged} == set(FIGURES)
