@@ -42,7 +42,7 @@ from __future__ import annotations
 
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from world import messages as m
 from world.tasks import Task
@@ -205,6 +205,16 @@ class ResultsMsg(Wire):
     rounds: tuple[Annotated[int, Field(ge=0)], ...]
     wall_time: Annotated[float, Field(ge=0.0)]
     gammas: tuple[Annotated[int, Field(ge=1)], ...] = ()  # gamma of the graph in force, per tick
+    # (t, W, W*) per recorded planning step, when the configuration asks for it (poa; world/optimum.py)
+    welfare: tuple[tuple[NonNegative, Annotated[float, Field(ge=0.0)], Annotated[float, Field(gt=0.0)]], ...] | None = None
+
+    @model_validator(mode="after")
+    def _welfare_possible(self) -> ResultsMsg:
+        # W is an assignment's value, W* the best one's (up to the order floating-point sums run in)
+        for t, w, optimum in self.welfare or ():
+            if w > optimum * (1 + 1e-9):
+                raise ValueError(f"step {t}: dispatched welfare {w} above its optimum {optimum}")
+        return self
 
 
 class RunInfo(Wire):

@@ -283,6 +283,7 @@ def results_msg(trial: int, r: EpisodeResult) -> wire.ResultsMsg:
         outcomes=tuple(wire.OutcomeMsg(task=o.task, delivered=o.delivered, drone=o.drone,
                                        time=o.time if o.delivered else None) for o in r.outcomes),
         step_times=tuple(r.step_times), rounds=tuple(r.rounds), wall_time=r.wall_time, gammas=tuple(r.gammas),
+        welfare=None if r.welfare is None else tuple(r.welfare),
     )
 
 
@@ -294,6 +295,7 @@ def episode_result(msg: wire.ResultsMsg) -> EpisodeResult:
         outcomes=tuple(PackageOutcome(o.task, o.delivered, o.drone, o.time if o.time is not None else math.nan)
                        for o in msg.outcomes),
         step_times=list(msg.step_times), rounds=list(msg.rounds), wall_time=msg.wall_time, gammas=list(msg.gammas),
+        welfare=None if msg.welfare is None else list(msg.welfare),
     )
 
 
@@ -345,7 +347,7 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
 
             started = time.perf_counter()
             result = run_world(world, transport, config.horizon, max_rounds, on_tick=on_tick,
-                               comm=config.comm_schedule())
+                               welfare=setup.step_welfare(config, world), comm=config.comm_schedule())
             result.wall_time = time.perf_counter() - started
             if transport.clamped:
                 transport._note(f"{transport.clamped} planning time(s) above what the world measured, "

@@ -163,8 +163,8 @@ def _check_results(run: RecordedRun, trial: int, result: EpisodeResult, findings
         return
     rec_msg, msg = run.results[trial]
     mine = results_msg(trial, result)
-    if (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches, mine.rounds) != (
-            msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches, msg.rounds):
+    if (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches, mine.rounds, mine.welfare) != (
+            msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches, msg.rounds, msg.welfare):
         raise Divergence(f"{rec_msg.topic} at log time {rec_msg.log_time} (trial {trial}): "
                          "the recorded results differ from the world's")
     if sorted(o.task for o in msg.outcomes) != list(range(msg.packages)):
@@ -185,7 +185,8 @@ def audit(rec: Recording) -> AuditReport:
     for trial in run.trials:
         world = setup.world(config, trial)
         try:
-            result = run_world(world, RecordedDecisions(run, trial, world, findings), config.horizon, max_rounds)
+            result = run_world(world, RecordedDecisions(run, trial, world, findings), config.horizon, max_rounds,
+                               welfare=setup.step_welfare(config, world))
             _check_results(run, trial, result, findings)
         except _Ended:
             continue
