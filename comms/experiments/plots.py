@@ -10,6 +10,9 @@
 - ``poa-vs-gamma`` (issue 15): per graph, W / W* over its planning steps against gamma(G) (mean with
   the 95 % interval of the trials' means, the trials' 5th percentiles averaged, the minimum), with the
   valid-utility-game bound 1 / (1 + gamma) of :func:`world.optimum.poa_bound`.
+- ``of-optimum`` (issue 15): one column per panel; per value, each policy's packages delivered as a
+  fraction of the trials' clairvoyant optima (mean of the per-trial ratios, 95 % interval), and the
+  share of trials proven optimal in the tick labels.
 - ``ablation``: one column per policy; top, the fraction late as the reference behaviours are added
   one after another (95 % intervals), with the paper's code's figures as dashed lines; bottom, each
   behaviour's effect alone (paired difference against the paper's text, 95 % interval).
@@ -27,7 +30,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from agents.registry import spec
 from comms.experiments.ablation import Ablation
 from comms.experiments.claims import SweepView, ratios_to_first
-from comms.experiments.stats import Row, by_cell, cell_stats, efficiency_ratio
+from comms.experiments.stats import Row, by_cell, cell_stats, efficiency_ratio, of_optimum
 from comms.experiments.sweep import Sweep
 from world.optimum import poa_bound
 from world.summary import mean_sem, t95
@@ -195,6 +198,33 @@ def _poa_vs_gamma(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
         ax.legend(fontsize=7, loc="lower left")
 
 
+def _of_optimum(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
+    cells = by_cell(table)
+    axes = fig.subplots(1, len(sweep.panels), squeeze=False)
+    dodge = 0.08
+    for col, panel in enumerate(sweep.panels):
+        ax = axes[0][col]
+        points = sweep.points(panel)
+        proven = []
+        for i, policy in enumerate(sweep.policies):
+            stats = [of_optimum(cells[(panel.name, v, policy, g)]) for v, g in points]
+            shown = [(j, s) for j, s in enumerate(stats) if s is not None]
+            x = [j + (i - (len(sweep.policies) - 1) / 2) * dodge for j, _ in shown]
+            ax.errorbar(x, [s.fraction_mean for _, s in shown],
+                        yerr=[[s.fraction_mean - s.fraction_ci95_low for _, s in shown],
+                              [s.fraction_ci95_high - s.fraction_mean for _, s in shown]],
+                        color=spec(policy).colour, marker="o", ms=4, capsize=3, ls="none", label=spec(policy).label)
+            if i == 0:
+                proven = [f"{s.proven_fraction:.0%} proven" if s is not None else "" for s in stats]
+        ax.axhline(1.0, color="black", lw=0.8, ls="--")
+        ax.set_xticks(range(len(points)), [f"{label}\n{p}" for label, p in zip(_labels(points), proven)])
+        ax.set_xlabel(panel.title)
+        ax.set_title(panel.title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("delivered / clairvoyant optimum (mean, 95% CI)")
+    axes[0][0].legend(fontsize=8, loc="lower left")
+
+
 def _ablation(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
     ablation = Ablation(sweep, table)
     axes = fig.subplots(2, len(sweep.policies), squeeze=False, sharey="row")
@@ -236,6 +266,7 @@ _LAYOUTS = {
     "efficiency-ratio": (_efficiency_ratio, lambda s: (6.5 * len(s.panels), 4.5)),
     "poa-vs-gamma": (_poa_vs_gamma, lambda s: (7.5 * len(s.panels), 5.0)),
     "ablation": (_ablation, lambda s: (3.6 * len(s.policies), 9.0)),
+    "of-optimum": (_of_optimum, lambda s: (max(4.5, 2.2 * max(len(s.points(p)) for p in s.panels)) * len(s.panels), 4.5)),
     "ratio-to-first": (_ratio_to_first, lambda s: (7.0 * len(s.panels), 4.5)),
 }
 

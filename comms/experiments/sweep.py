@@ -32,7 +32,8 @@ from agents.registry import load_config
 from world import files
 from world.config import ConfigError, SimulationConfig, Ties
 
-FigureKind = Literal["late-and-time", "late-boxes", "efficiency-ratio", "poa-vs-gamma", "ablation", "ratio-to-first"]
+FigureKind = Literal["late-and-time", "late-boxes", "efficiency-ratio", "poa-vs-gamma", "ablation", "ratio-to-first",
+                     "of-optimum"]
 Scalar = bool | int | float | str
 # settings given by the sweep's own keys, never in a table of settings
 AXES = {"policy": "policies", "graph": "graphs", "ties": "ties", "trials": "trials", "seed": "seed"}
@@ -186,6 +187,8 @@ class Sweep(BaseModel):
             raise ValueError("a policy is listed twice")
         if len(set(self.ties)) != len(self.ties):
             raise ValueError("a tie rule is listed twice")
+        if self.figure == "of-optimum" and not self.clairvoyant:
+            raise ValueError("an of-optimum sweep needs clairvoyant = true")
         if self.figure == "efficiency-ratio" and self.reference_graph is None:
             raise ValueError("an efficiency-ratio sweep needs a reference_graph (full communication)")
         if self.figure == "ablation":
