@@ -141,8 +141,12 @@ def _sweep(sub: argparse._SubParsersAction) -> None:
     sw = sub.add_parser("sweep", help="run one of the paper's figures' sweeps: CSV, figure (PNG, SVG), cached per cell",
                         description="Run every cell of a sweep file (trials over all cores), caching each finished "
                         "cell so that an interrupted sweep resumes where it stopped; write OUT/<name>.csv (one row "
-                        "per cell and trial), the figure OUT/<name>.png and .svg, and OUT/<name>.sweep.json.")
-    sw.add_argument("sweep", metavar="FILE.toml", help="a sweep file, or a shipped sweep's name: fig3, fig4, fig5, poa")
+                        "per cell and trial), the figure OUT/<name>.png and .svg, and OUT/<name>.sweep.json. A sweep "
+                        "file with clairvoyant = true also solves every trial's world for the most packages a "
+                        "clairvoyant fleet could deliver (once per distinct world, clairvoyant_time_limit_s per trial; "
+                        "columns optimum, optimum_bound, optimum_proven, optimum_solve_time_s), paired per trial "
+                        "with every cell on that world.")
+    sw.add_argument("sweep", metavar="FILE.toml", help="a sweep file, or a shipped sweep's name: fig3, fig4, fig5, poa, optimum, ...")
     sw.add_argument("--out", required=True, metavar="DIR", help="folder for the results and the cache")
     sw.add_argument("--quick", action="store_true",
                     help="few trials and a shorter horizon (the sweep's [quick]), with its own cache and <name>-quick.* files")
