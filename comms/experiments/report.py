@@ -13,6 +13,7 @@ from agents import registry
 from comms.experiments import ablation, claims, rows, stats
 from comms.experiments.run import find_runs
 from comms.experiments.sweep import Sweep, SweepError
+from world.optimum import poa_bound
 
 REPORT = "report.md"
 
@@ -82,6 +83,23 @@ def _of_optimum_table(entries: list[dict[str, Any]]) -> list[str]:
     } for e in entries])
 
 
+def _poa_table(sweep: Sweep, table: list[dict[str, Any]]) -> list[str]:
+    """Per graph and policy: W / W* over every recorded step of every trial, beside the bound."""
+    entries = []
+    for (_, value, policy, graph), cell_rows in stats.by_cell(table).items():
+        measured = [r for r in cell_rows if r["poa_steps"] > 0]
+        if not measured:
+            continue
+        steps = sum(r["poa_steps"] for r in measured)
+        gamma = measured[0]["gamma"]
+        entries.append({"graph": graph, "gamma": str(gamma), "bound 1/(1+gamma)": f"{poa_bound(gamma):.3f}",
+                        "policy": registry.label(policy), "steps": str(steps),
+                        "mean": f"{sum(r['poa_mean'] * r['poa_steps'] for r in measured) / steps:.4f}",
+                        "5th percentile (trials' mean)": f"{sum(r['poa_p5'] for r in measured) / len(measured):.4f}",
+                        "minimum": f"{min(r['poa_min'] for r in measured):.4f}"})
+    return _table(entries)
+
+
 class Written(NamedTuple):
     path: Path
     claims: list[claims.Claim]
@@ -119,6 +137,9 @@ def write_report(folder: Path) -> Written:
                 *_of_optimum_table(entries)]
         if sweep.figure == "ablation":
             sections += _ablation_sections(sweep, full)
+        if sweep.figure == "poa-vs-gamma":
+            sections += ["### W / W* per planning step (world/optimum.py) against the valid-utility-game bound", "",
+                         *_poa_table(sweep, table)]
         if sweep.figure == "ratio-to-first":
             sections += ["### Efficiency ratio against each panel's first point (same seeds)", ""]
             sections += _table(claims.against_first(sweep, table))

@@ -111,3 +111,11 @@ def test_a_poa_sweep_draws_the_ratio_against_gamma(tmp_path):
     assert min(r["poa_min"] for r in table if r["graph"] == "complete") >= poa_bound(1)
     for figure in done.figures:
         assert (tmp_path / "out" / figure).stat().st_size > 10_000
+    # the report's table: per graph the step-weighted mean, beside the bound, and the trials' optima
+    from comms.experiments.report import write_report
+
+    path, _, of_optimum = write_report(tmp_path / "out")
+    steps = sum(r["poa_steps"] for r in table if r["graph"] == "complete")
+    mean = sum(r["poa_mean"] * r["poa_steps"] for r in table if r["graph"] == "complete") / steps
+    assert f"| complete | 1 | 0.500 | IBR | {steps} | {mean:.4f} |" in path.read_text()
+    assert {e["graph"] for e in of_optimum} == {"complete", "empty"}
