@@ -222,7 +222,7 @@ def _of_optimum(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
         ax.set_title(panel.title, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("delivered / clairvoyant optimum (mean, 95% CI)")
-    axes[0][0].legend(fontsize=8, loc="lower left")
+    axes[0][0].legend(fontsize=8, loc="lower right")
 
 
 def _ablation(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
