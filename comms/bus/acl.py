@@ -9,7 +9,10 @@ sensing model allow:
   status and proposals of the hubs it observes (edges (h, j)), nobody else's;
 - the world publishes under ``P/world/`` and hears every hub's status and proposals;
 - the planner (only for a global-view policy) publishes under ``P/planner/`` and hears what hubs sense;
-- the recorder hears everything and publishes nothing.
+- the recorder hears everything and publishes nothing;
+- the watcher (``mrta run`` itself, and its live view) publishes nothing and hears the trials'
+  starts, commits (its progress) and results and the map topics; it may ask a router's admin space
+  where that router listens.
 
 Under a graph schedule every period k has its own status and proposal keys (``comms.bus.wire``), and
 hub h hears those of period k only from the hubs it observes in period k: the rules of all periods
@@ -17,10 +20,14 @@ are made when the router opens, so the graph changes between two ticks without a
 
 Subscriber declarations are allowed on every key (what a subscriber receives is still cut by the
 egress ``put`` rules; a declared publisher also needs them to see its subscribers). Liveliness tokens:
-each role may declare only its own; the world and ``mrta run`` may watch them.
+each role may declare only its own, and a spare of it (started ahead of a planned restart) only the
+spare's token under ``P/alive/<role>/spare/``; the world watches the roles' tokens, ``mrta run`` the
+roles' and the spares'.
 
 With TLS (mutual), a role's subject is its username AND its certificate's common name: a stolen
 password without the role's key, or a key without the password, matches no subject and gets nothing.
+One exception: a Unix socket carries no certificate, so the watcher is also matched by its username
+alone on a router's local socket (``mrta run`` puts it in a directory only the run's owner can enter).
 
 Sites: with several routers (one per site, linked to each other), every router carries the same
 rules, so the rules of a role are enforced by the router it is attached to, whichever site that is.
@@ -44,16 +51,23 @@ from pathlib import Path
 import networkx as nx
 
 from comms.bus.private import private_dir, private_write
-from comms.bus.tls import TlsFiles, client_tls, router_tls
+from comms.bus.tls import UNIX_SOCKET, TlsFiles, client_tls, router_tls
 from comms.bus.wire import Keys
 from world.comm_schedule import CommSchedule
 
 SCOUTING_OFF = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
 WORLD, RECORDER, PLANNER, WATCHER = "world", "recorder", "planner", "watcher"
+LOCAL_WATCHER = "watcher-local"  # the watcher's subject over a router's Unix socket (TLS runs)
+ADMIN_ROUTER = "@/*/router"  # a router's admin space entry: its locators
 
 
 def hub_role(h: int) -> str:
     return f"hub{h}"
+
+
+def spare_token(role: str, spare: int | str) -> str:
+    """The name under ``P/alive/`` of a role's spare while it waits to be released."""
+    return f"{role}/spare/{spare}"
 
 
 def router_name(site: int) -> str:
@@ -106,13 +120,16 @@ def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: boo
     rules: list[dict] = []
     subjects: list[dict] = []
     policies: list[dict] = []
+    # over TLS a subject needs a certificate, which a Unix socket has not: the watcher is also let in
+    # by its password alone over the router's local socket (in a directory only the run's owner can enter)
+    also = {WATCHER: [LOCAL_WATCHER]} if tls else {}
 
     def grant(role: str, rule_id: str, messages: list[str], flow: str | None, key_exprs: list[str]) -> None:
         rule = {"id": rule_id, "messages": messages, "key_exprs": key_exprs, "permission": "allow"}
         if flow:
             rule["flows"] = [flow]
         rules.append(rule)
-        policies.append({"rules": [rule_id], "subjects": [role]})
+        policies.append({"rules": [rule_id], "subjects": [role, *also.get(role, [])]})
 
     def publishes(role: str, key_exprs: list[str]) -> None:
         grant(role, f"{role}-publishes", ["put"], "ingress", key_exprs)
@@ -126,15 +143,21 @@ def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: boo
     for role in everyone:
         subjects.append({"id": role, "usernames": [role]} | ({"cert_common_names": [role]} if tls else {}))
         grant(role, f"{role}-subscribes", ["declare_subscriber", "declare_liveliness_subscriber"], None, ["**"])
-        grant(role, f"{role}-alive", ["liveliness_token"], "ingress", [keys.alive(role)])
+        grant(role, f"{role}-alive", ["liveliness_token"], "ingress",
+              [keys.alive(role), keys.alive(spare_token(role, "*"))])
 
     publishes(WORLD, [f"{keys.prefix}/world/**"])
     hears(WORLD, [keys.status("*"), keys.proposal("*")]
           + ([f"{keys.prefix}/hub/*/*/status", f"{keys.prefix}/hub/*/*/proposal"] if comm.scheduled else []))
-    for watcher in (WORLD, WATCHER):
-        grant(watcher, f"{watcher}-asks-alive", ["liveliness_query"], "ingress", [keys.alive_all])
-        grant(watcher, f"{watcher}-watches", ["liveliness_token"], "egress", [keys.alive_all])
-    hears(WATCHER, [keys.results, keys.start, keys.viz_all])
+    for watcher, alive in ((WORLD, keys.alive_all), (WATCHER, f"{keys.prefix}/alive/**")):
+        grant(watcher, f"{watcher}-asks-alive", ["liveliness_query"], "ingress", [alive])
+        grant(watcher, f"{watcher}-watches", ["liveliness_token"], "egress", [alive])
+    hears(WATCHER, [keys.results, keys.start, keys.commit, keys.viz_all])
+    # mrta run learns where each router listens from the router's admin space
+    grant(WATCHER, f"{WATCHER}-asks-router", ["query"], "ingress", [ADMIN_ROUTER])
+    grant(WATCHER, f"{WATCHER}-hears-router", ["reply"], "egress", [ADMIN_ROUTER])
+    if tls:
+        subjects.append({"id": LOCAL_WATCHER, "usernames": [WATCHER], "link_protocols": [UNIX_SOCKET]})
     hears(RECORDER, [keys.all])
     if planner:
         publishes(PLANNER, [f"{keys.prefix}/planner/**"])

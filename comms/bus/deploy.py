@@ -1,9 +1,13 @@
 """``mrta run``: the whole system as separate processes on a real Zenoh router.
 
 It makes a run id and a folder ``logs/<run>/`` (credentials readable by the owner only, the router's
-configuration with the ACL derived from the graph, each role's log), then starts the router, the
-recorder, one process per hub (and, for a global-view policy, the fleet planner) and the world, each
-with its own credentials. The world prints its results; the recorder writes ``logs/<run>.mcap``.
+configuration with the ACL derived from the graph, each role's log), then starts the router and, all
+at once, the recorder, one process per hub (and, for a global-view policy, the fleet planner) and the
+world, each with its own credentials; the recorder writes ``logs/<run>.mcap``. It learns what they do
+on the bus itself, as the watcher role (``comms.bus.live``): each router's port from the router's
+admin space (asked over the router's local Unix socket), each role's start from its liveliness token,
+the world's progress from its commits and the results from the results it publishes; children's
+output only goes to their logs.
 Every process is stopped at the end, on failure and on Ctrl-C (children run in their own session,
 so the terminal's Ctrl-C reaches only this process, which then stops them in order: the recorder
 last before the router, so that it can finish its file).
@@ -19,20 +23,26 @@ other than loopback.
 from __future__ import annotations
 
 import os
+import queue
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
-import threading
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zenoh
+
 from agents.registry import spec
 from comms.bus import acl, wire
+from comms.bus.live import LiveView, Watcher
 from comms.bus.private import private_dir, private_write
-from comms.bus.tls import make_run_pki
+from comms.bus.router import locators
+from comms.bus.tls import UNIX_SOCKET, TlsFiles, make_run_pki
 from comms.bus.wire import Keys
 from comms.faults.injector import FaultInjector
 from comms.faults.plan import FaultPlan
@@ -40,41 +50,18 @@ from comms.faults.proxy import FaultProxy
 from world.config import SimulationConfig
 
 STOP_TIMEOUT = 10.0
+RESULTS_GRACE = 5.0  # seconds to wait, once the world has exited, for results still on their way
 
 
 class DeployError(RuntimeError):
     """A role failed to start or the run failed; the message names the role and its log."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Process:
     role: str
     popen: subprocess.Popen
     log: Path
-    lines: list[str] = field(default_factory=list)
-    _reader: threading.Thread | None = None
-
-    def follow(self, on_line=None) -> None:
-        def read() -> None:
-            for line in self.popen.stdout:
-                line = line.rstrip("\n")
-                self.lines.append(line)
-                if on_line is not None:
-                    on_line(line)
-
-        self._reader = threading.Thread(target=read, name=f"{self.role}-stdout", daemon=True)
-        self._reader.start()
-
-    def wait_line(self, prefix: str, timeout: float) -> str:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in self.lines:
-                if line.startswith(prefix):
-                    return line
-            if self.popen.poll() is not None:
-                break
-            time.sleep(0.02)
-        raise DeployError(f"{self.role} did not start (see {self.log}): {self.tail()}")
 
     def tail(self) -> str:
         try:
@@ -85,8 +72,8 @@ class Process:
 
 @dataclass(frozen=True)
 class Hosts:
-    """Where roles run: a command prefix per role (none: here) and the address each site's router
-    listens on (none: 127.0.0.1)."""
+    """Where roles run: a command prefix per role (none: here; a prefix must keep this machine's
+    files, e.g. ``ip netns exec NS``) and the address each site's router listens on (none: 127.0.0.1)."""
 
     prefix: dict[str, list[str]] = field(default_factory=dict)
     routers: dict[int, str] = field(default_factory=dict)
@@ -111,7 +98,6 @@ class Deployment:
     hosts: Hosts = field(default_factory=Hosts)
     attach: Callable[[Deployment], None] | None = None  # once the routers listen, before any role starts
     run: str = field(default_factory=new_run_id)
-    processes: dict[str, Process] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.keys = Keys(self.run)
@@ -125,20 +111,38 @@ class Deployment:
         if self.sites > 1 and not self.tls:
             raise ValueError("sites need TLS: routers know each other only by their certificates")
         self.routers = [acl.router_name(k) for k in range(1, self.sites + 1)]
+        self.processes: dict[str, Process] = {}
+        self.commands: dict[str, list[str]] = {}  # each role's arguments as first started
+        self.credentials: dict[str, Path] = {}
+        self.tls_files: dict[str, TlsFiles] = {}
+        self.locators: dict[int, str] = {}  # where site k's router listens
+        self.locator = ""  # site 1's
+        self.sockets: Path | None = None  # the routers' Unix sockets (a short path: sun_path holds 108 bytes)
+        self.proxies: dict[int, FaultProxy] = {}
+        self.segments = [self.mcap]
+        self.watcher: Watcher | None = None
+
+    @property
+    def live(self) -> LiveView | None:
+        return self.watcher.live if self.watcher is not None else None
 
     def site(self, hub: int) -> int:
         """Hubs in blocks of consecutive numbers, one block per site."""
         return 1 + self.hubs.index(hub) * self.sites // len(self.hubs)
 
-    def _spawn(self, role: str, args: list[str]) -> Process:
-        log = self.folder / f"{role}.log"
-        self._args[role] = args
-        popen = subprocess.Popen(
-            [*self.hosts.prefix.get(role, []), sys.executable, "-m", "comms.cli", *args],
-            stdout=subprocess.PIPE, stderr=open(log, "a"),
-            stdin=subprocess.DEVNULL, text=True, start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        proc = self.processes[role] = Process(role, popen, log)
+    def spawn(self, role: str, args: list[str], name: str | None = None) -> Process:
+        """Start ``python -m comms.cli ARGS`` where ``role`` runs, as process ``name`` (default: the
+        role), its output to ``<name>.log``."""
+        name = name or role
+        self.commands.setdefault(name, args)
+        log = self.folder / f"{name}.log"
+        with open(log, "ab") as out:  # the child holds its own copy of the descriptor
+            popen = subprocess.Popen(
+                [*self.hosts.prefix.get(role, []), sys.executable, "-m", "comms.cli", *args],
+                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        proc = self.processes[name] = Process(name, popen, log)
         return proc
 
     def _connection(self, role: str, via: str | None = None) -> list[str]:
@@ -148,9 +152,29 @@ class Deployment:
             args += ["--tls-ca", str(files.ca), "--tls-cert", str(files.cert), "--tls-key", str(files.key)]
         return args
 
+    def _socket(self, router: str) -> str:
+        return f"{UNIX_SOCKET}/{self.sockets}/{router}.sock"
+
+    def _watcher_config(self, router: str) -> dict:
+        return acl.client_config([self._socket(router)], acl.read_credentials(self.credentials[acl.WATCHER]))
+
+    def _listening(self, router: Process) -> str:
+        """Where a router listens for the roles, from its admin space, asked over its local socket
+        as soon as it accepts a session there."""
+        conf = acl.dumps(self._watcher_config(router.role))
+        deadline = time.monotonic() + self.start_timeout
+        while router.popen.poll() is None and time.monotonic() < deadline:
+            try:
+                with zenoh.open(zenoh.Config.from_json5(conf)) as session:
+                    for zid in session.info.routers_zid():
+                        return next(x for x in locators(session, zid) if not x.startswith(UNIX_SOCKET))
+            except (zenoh.ZError, RuntimeError):  # not listening yet, or its admin space not answering yet
+                pass
+            time.sleep(0.05)
+        raise DeployError(f"{router.role} did not start (see {router.log}): {router.tail()}")
+
     def _start_routers(self) -> None:
-        """Site 1's router, then each other site's, linked to it; ``locators[k]``: where site k's is."""
-        self.locators: dict[int, str] = {}
+        """Site 1's router, then each other site's, linked to it."""
         for k, name in enumerate(self.routers, start=1):
             address = self.hosts.routers.get(k, "127.0.0.1")
             conf = acl.router_config(
@@ -158,20 +182,28 @@ class Deployment:
                 listen=f"{'tls' if self.tls else 'tcp'}/{address}:0", tls=self.tls_files.get(name),
                 peers=[r for r in self.routers if r != name], connect=[self.locators[1]] if k > 1 else [],
                 login=acl.read_credentials(self.credentials[name]) if k > 1 else None)
+            conf["listen"]["endpoints"].append(self._socket(name))
             path = private_write(self.folder / f"{name}.json5", acl.dumps(conf))
-            router = self._spawn(name, ["router", "--zenoh-config", str(path), "--run", self.run])
-            router.follow()
-            self.locators[k] = router.wait_line("router: listening on", self.start_timeout).split()[-1]
+            self.locators[k] = self._listening(self.spawn(name, ["router", "--zenoh-config", str(path),
+                                                                 "--run", self.run]))
         self.locator = self.locators[1]
 
+    def wait_alive(self, tokens: dict[str, tuple[int, Process]]) -> None:
+        """Until each name's liveliness token (under ``P/alive/``) has appeared as often as given; a
+        process that ends first, or a token not there within start_timeout, fails the start."""
+        assert self.watcher is not None
+        deadline = time.monotonic() + self.start_timeout
+        while waiting := [p for name, (n, p) in tokens.items() if self.watcher.appeared(name) < n]:
+            for p in waiting:
+                if p.popen.poll() is not None or time.monotonic() > deadline:
+                    raise DeployError(f"{p.role} did not start (see {p.log}): {p.tail()}")
+            time.sleep(0.02)
+
     def start(self) -> None:
-        self._args: dict[str, list[str]] = {}
-        self.proxies: dict[int, FaultProxy] = {}
-        self.segments = [self.mcap]
         private_dir(self.folder)
+        self.sockets = Path(tempfile.mkdtemp(prefix="mrta-"))  # mode 0700: the owner's only
         names = acl.roles(self.hubs, planner=self.planner)
         self.credentials = acl.Credentials.generate(names + self.routers[1:]).write(self.folder / "credentials")
-        self.tls_files = {}
         if self.tls:
             addresses = {name: [self.hosts.routers[k]] if k in self.hosts.routers else ["localhost", "127.0.0.1"]
                          for k, name in enumerate(self.routers, start=1)}
@@ -181,11 +213,14 @@ class Deployment:
         self._start_routers()
         if self.attach is not None:
             self.attach(self)
+        self.watcher = Watcher(self._watcher_config(self.routers[0]), self.keys)
+        if self.live_port is not None:
+            self.watcher.serve_map(self.live_port)
         router_conf = self.folder / "router.json5"
 
-        recorder = self._spawn("recorder", ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
-                                            "--router-config", str(router_conf)])
-        recorder.follow()
+        # every role at once: the world waits (on the bus) for the others before its first tick
+        self.spawn(acl.RECORDER, ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
+                                  "--router-config", str(router_conf)])
         for h in sorted(self.faults.proxied_hubs()) if self.faults else ():
             host, port = self.locators[self.site(h)].split("/", 1)[1].rsplit(":", 1)
             self.proxies[h] = FaultProxy((host, int(port))).start()
@@ -193,12 +228,11 @@ class Deployment:
             scheme = self.locator.split("/", 1)[0]  # the proxy relays bytes: TLS passes through it
             via = (self.proxies[h].endpoint.replace("tcp/", f"{scheme}/", 1)
                    if h in self.proxies else self.locators[self.site(h)])
-            self._spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h), via),
-                                          "--sim-config", str(settings)]).follow()
+            self.spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h), via),
+                                         "--sim-config", str(settings)])
         if self.planner:
-            self._spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)]).follow()
-        recorder.wait_line("recorder: writing", self.start_timeout)
-        wait_for = [acl.RECORDER] + ([acl.PLANNER] if self.planner else [])
+            self.spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)])
+        wait_for = [acl.RECORDER, acl.WATCHER] + ([acl.PLANNER] if self.planner else [])
         world_args = ["world", *self._connection(acl.WORLD), "--sim-config", str(settings),
                       "--wait-for", ",".join(wait_for), "--round-timeout", str(self.round_timeout),
                       "--start-timeout", str(self.start_timeout)]
@@ -206,53 +240,52 @@ class Deployment:
             world_args += ["--realtime", str(self.realtime)]
         if not self.viz:
             world_args.append("--no-viz")
-        if self.live_port is not None:
-            # opened after every spawn: no fork once a Zenoh session exists in this process
-            from comms.bus.live import LiveView
-
-            creds = acl.read_credentials(self.credentials[acl.WATCHER])
-            self.live = LiveView(acl.client_config([self.locator], creds, self.tls_files.get(acl.WATCHER)),
-                                 self.keys, self.live_port)
-        self._spawn(acl.WORLD, world_args)
+        self.spawn(acl.WORLD, world_args)
+        self.wait_alive({role: (1, p) for role, p in self.processes.items() if role not in self.routers})
 
     def results(self, on_progress=None) -> list[wire.ResultsMsg]:
-        """Wait for the world to finish; its results, one per trial."""
+        """Wait for the world to finish; its results, one per trial, as the watcher heard them. Each
+        tick's commit is progress (``on_progress(trial, t)``) and moves the fault plan on."""
+        assert self.watcher is not None
         world = self.processes[acl.WORLD]
-        out: list[wire.ResultsMsg] = []
-
         injector = FaultInjector(self, self.faults) if self.faults else None
-
-        def line(text: str) -> None:
-            if text.startswith("{"):
-                out.append(wire.ResultsMsg.model_validate_json(text))
-            elif text.startswith("tick "):
-                _, trial, t = text.split()
+        results: dict[int, wire.ResultsMsg] = {}
+        done = -1  # the last tick committed, counted over the trials
+        code: int | None = None
+        until = 0.0
+        while True:
+            try:
+                msg = self.watcher.heard.get(timeout=0.1)
+            except queue.Empty:
+                if code is None and (code := world.popen.poll()) is not None:
+                    until = time.monotonic() + (RESULTS_GRACE if code == 0 else 0.0)
+                if code is not None and (len(results) == self.config.trials or time.monotonic() > until):
+                    break
+                continue
+            if isinstance(msg, wire.ResultsMsg):
+                results.setdefault(msg.trial, msg)
+            elif isinstance(msg, wire.CommitMsg) and msg.trial * self.config.horizon + msg.t > done:
+                done = msg.trial * self.config.horizon + msg.t
                 if injector is not None:
-                    injector.after_tick(int(trial) * self.config.horizon + int(t))
+                    injector.after_tick(done)
                 if on_progress is not None:
-                    on_progress(int(trial), int(t))
-
-        world.follow(line)
-        code = world.popen.wait()
-        world._reader.join(5.0)
-        if code != 0 or len(out) != self.config.trials:
-            raise DeployError(f"the world exited with status {code} after {len(out)} of {self.config.trials} "
+                    on_progress(msg.trial, msg.t)
+        if code != 0 or len(results) != self.config.trials:
+            raise DeployError(f"the world exited with status {code} after {len(results)} of {self.config.trials} "
                               f"trial(s) (see {world.log}): {world.tail()}")
-        return out
-
-    live = None
+        return [results[trial] for trial in sorted(results)]
 
     def stop(self) -> None:
-        """Stop every process: hubs, planner and world first, then the recorder, then the router."""
-        if self.live is not None:
-            self.live.close()
-            self.live = None
-        for proxy in getattr(self, "proxies", {}).values():
+        """Stop every process: hubs, planner and world first, then the recorder, then the routers."""
+        if self.watcher is not None:
+            self.watcher.close()
+            self.watcher = None
+        for proxy in self.proxies.values():
             proxy.stop()
         for p in self.processes.values():
             if p.popen.poll() is None:
                 p.popen.send_signal(signal.SIGCONT)  # a stalled process cannot handle SIGTERM
-        routers = getattr(self, "routers", ["router"])[::-1]
+        routers = self.routers[::-1]
         order = [r for r in self.processes if r != acl.RECORDER and r not in routers]
         for group in (order, [acl.RECORDER], routers):
             procs = [self.processes[r] for r in group if r in self.processes]
@@ -266,15 +299,23 @@ class Deployment:
                 except subprocess.TimeoutExpired:
                     p.popen.kill()
                     p.popen.wait()
-            for p in procs:
-                if p.popen.stdout:
-                    p.popen.stdout.close()
+        if self.sockets is not None:
+            shutil.rmtree(self.sockets, ignore_errors=True)
 
-    def respawn(self, role: str, args: list[str] | None = None) -> Process:
-        """Start a role again (after a fault), with the same arguments unless given others."""
-        proc = self._spawn(role, args or self._args[role])
-        proc.follow()
-        return proc
+    def restart_router(self) -> None:
+        """Kill site 1's router and start it again where it listened (clients reconnect by
+        themselves); back when the watcher is attached to the new one."""
+        assert self.watcher is not None
+        name = self.routers[0]
+        before = self.watcher.router()
+        self.processes[name].popen.kill()
+        self.processes[name].popen.wait()
+        router = self.spawn(name, [*self.commands[name], "--listen", self.locator, "--listen", self._socket(name)])
+        deadline = time.monotonic() + self.start_timeout
+        while (now := self.watcher.router()) is None or now == before:
+            if router.popen.poll() is not None or time.monotonic() > deadline:
+                raise DeployError(f"{name} did not start again (see {router.log}): {router.tail()}")
+            time.sleep(0.05)
 
     def __enter__(self) -> Deployment:
         try:
@@ -286,4 +327,3 @@ class Deployment:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-

@@ -156,10 +156,10 @@ class HubNode:
         self._publish(wire.ProposalMsg.of(self.trial, hub.take_turn(hub.t, self.round)))
 
 
-def main(conf: dict, run: str, config: SimulationConfig, hub: int, stop) -> int:
+def main(conf: dict, run: str, config: SimulationConfig, hub: int, stop, spare: int | None = None) -> int:
     """Until stopped; a policy that fails (:class:`PolicyError`) ends the process with status 2, so
     that the world takes this hub out as it does a dead one."""
-    node = Node(conf, wire.Keys(run), hub_role(hub))
+    node = Node(conf, wire.Keys(run), hub_role(hub), spare=spare, stop=stop)
     faults: list[PolicyError] = []
     try:
         shell = HubNode(node, config, hub)

@@ -22,7 +22,7 @@ from typing import Any
 import zenoh
 
 from comms.bus import tls
-from comms.bus.acl import client_config, read_credentials
+from comms.bus.acl import client_config, read_credentials, spare_token
 from comms.bus.private import shared_by_others
 from comms.bus.wire import Keys, Rejected, Wire, decode, schema_name
 from world.config import ConfigError
@@ -43,9 +43,10 @@ def add_connection_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--credentials", metavar="FILE", help="file holding 'user:password' for this role")
     add_tls_flags(g)
     g.add_argument("--run", required=True, help="run id: the key prefix mrta/<run> this process works under")
-    g.add_argument("--wait-release", dest="wait_release", action="store_true",
-                   help="load everything, print 'spare: waiting', then wait for SIGUSR1 before connecting (a spare "
-                   "started ahead of a planned restart, so that the restart does not wait for Python to start)")
+    g.add_argument("--wait-release", dest="wait_release", type=int, metavar="N",
+                   help="be spare N of this role: load everything, connect, hold the liveliness token "
+                   "P/alive/<role>/spare/N, and only on SIGUSR1 take the role (subscribe, hold the role's token); "
+                   "started ahead of a planned restart, so that the restart does not wait for Python to start")
 
 
 def add_tls_flags(g) -> None:
@@ -125,20 +126,11 @@ def role_credentials(path: str | None) -> tuple[str, str] | None:
     return creds
 
 
-def wait_for_release() -> None:
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
-    print("spare: waiting", flush=True)
-    signal.sigwait({signal.SIGUSR1})
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGUSR1})
-
-
 def session_config(args: argparse.Namespace) -> zenoh.Config:
     try:
         Keys(args.run)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    if getattr(args, "wait_release", False):
-        wait_for_release()
     creds = role_credentials(args.credentials)
     overrides = client_config(args.connect, creds, tls_files(args))
     if not args.connect and args.zenoh_config:
@@ -150,7 +142,11 @@ def session_config(args: argparse.Namespace) -> zenoh.Config:
 
 
 class Node:
-    def __init__(self, conf: dict | zenoh.Config, keys: Keys, role: str) -> None:
+    """``spare``: this process is that spare of the role (see ``--wait-release``): the constructor
+    returns once it is released, and ends the process if ``stop`` is set first."""
+
+    def __init__(self, conf: dict | zenoh.Config, keys: Keys, role: str, *, spare: int | None = None,
+                 stop: threading.Event | None = None) -> None:
         self.keys = keys
         self.role = role
         if isinstance(conf, dict):
@@ -160,6 +156,20 @@ class Node:
         self._token: zenoh.LivelinessToken | None = None
         self.rejected: Counter[str] = Counter()
         self._lock = threading.Lock()
+        if spare is not None:
+            self._wait_release(spare, stop or threading.Event())
+
+    def _wait_release(self, spare: int, stop: threading.Event) -> None:
+        released = threading.Event()
+        # the handler before the token: whoever sees the token may signal at once
+        signal.signal(signal.SIGUSR1, lambda signum, frame: released.set())
+        token = self.session.liveliness().declare_token(self.keys.alive(spare_token(self.role, spare)))
+        while not released.wait(0.1):
+            if stop.is_set():
+                token.undeclare()
+                self.session.close()
+                raise SystemExit(0)
+        token.undeclare()
 
     def publish(self, key: str, msg: Wire) -> None:
         self.session.put(key, msg.model_dump_json(),

@@ -18,8 +18,8 @@ from world.config import SimulationConfig
 from world.world import drone_hubs
 
 
-def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
-    node = Node(conf, wire.Keys(run), PLANNER)
+def main(conf: dict, run: str, config: SimulationConfig, stop, spare: int | None = None) -> int:
+    node = Node(conf, wire.Keys(run), PLANNER, spare=spare, stop=stop)
     inbox: queue.Queue[wire.Wire] = queue.Queue()
     n_hubs = config.depots
     hub_of = drone_hubs(config.drones, n_hubs)

@@ -1,7 +1,8 @@
 """``mrta router``: a Zenoh router in a Python process (no external binary), with the run's ACL.
 
 It listens where told (by default on loopback, on a free port the system picks), prints the
-locators it actually listens on as its first line of output, and runs until SIGINT/SIGTERM.
+locators it actually listens on as its first line of output (for whoever starts it by hand: ``mrta
+run`` asks the router's admin space instead), and runs until SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -11,8 +12,10 @@ import json
 import zenoh
 
 
-def locators(session: zenoh.Session) -> list[str]:
-    for reply in session.get(f"@/{session.zid()}/router", timeout=5.0):
+def locators(session: zenoh.Session, router: zenoh.ZenohId | None = None) -> list[str]:
+    """Where a router listens, from its admin space: the router's own session's, or (``router``) that
+    of the router a client session is attached to."""
+    for reply in session.get(f"@/{router or session.zid()}/router", timeout=5.0):
         if reply.ok:
             return json.loads(reply.ok.payload.to_string())["locators"]
     raise RuntimeError("router: its admin space did not answer with its locators")

@@ -33,6 +33,7 @@ from comms.bus.private import private_dir, private_write, public_write, shared_b
 VALID_DAYS = 30
 SECURE_PROTOCOLS = ("tls", "quic")
 LOOPBACK_NAMES = ("localhost",)
+UNIX_SOCKET = "unixsock-stream"  # Zenoh's link over a Unix socket: never leaves this machine
 
 
 class TlsError(ValueError):
@@ -214,7 +215,9 @@ def endpoints(conf: zenoh.Config, section: str) -> list[str]:
 
 
 def is_loopback(endpoint: str) -> bool:
-    """Whether an endpoint ``proto/host:port[#...]`` stays on this machine."""
+    """Whether an endpoint ``proto/host:port[#...]`` stays on this machine (a Unix socket always does)."""
+    if endpoint.startswith(f"{UNIX_SOCKET}/"):
+        return True
     address = endpoint.split("/", 1)[-1].split("#", 1)[0].split("?", 1)[0]
     host = address.rsplit(":", 1)[0].strip("[]")
     if host in LOOPBACK_NAMES:

@@ -309,9 +309,9 @@ def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
 
 def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[str] = frozenset(),
          start_timeout: float = 60.0, round_timeout: float = 10.0, realtime: float | None = None,
-         viz: bool = True) -> int:
+         viz: bool = True, spare: int | None = None) -> int:
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
-    node = Node(conf, wire.Keys(run), WORLD)
+    node = Node(conf, wire.Keys(run), WORLD, spare=spare, stop=stop)
     hubs = list(range(1, config.depots + 1))
     try:
         wait_for_roles(node, {hub_role(h) for h in hubs} | set(wait_for), start_timeout, stop)

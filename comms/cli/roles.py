@@ -41,7 +41,7 @@ def cmd_world(args: argparse.Namespace) -> int:
     wait_for = {r for r in args.wait_for.split(",") if r}
     return world_node.main(session_config(args), args.run, config, stop_on_signals(), wait_for=wait_for,
                            start_timeout=args.start_timeout, round_timeout=args.round_timeout,
-                           realtime=args.realtime, viz=not args.no_viz)
+                           realtime=args.realtime, viz=not args.no_viz, spare=args.wait_release)
 
 
 def cmd_hub(args: argparse.Namespace) -> int:
@@ -50,13 +50,13 @@ def cmd_hub(args: argparse.Namespace) -> int:
     config = config_from(args)
     if not 1 <= args.hub <= config.depots:
         raise ConfigError(f"hub {args.hub} does not exist (hubs are 1..{config.depots})")
-    return hub_node.main(session_config(args), args.run, config, args.hub, stop_on_signals())
+    return hub_node.main(session_config(args), args.run, config, args.hub, stop_on_signals(), args.wait_release)
 
 
 def cmd_planner(args: argparse.Namespace) -> int:
     from comms.bus import planner_node
 
-    return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals())
+    return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals(), args.wait_release)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -65,7 +65,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     segment = ({"index": str(args.segment), "previous": args.previous or "", "gap": args.gap or ""}
                if args.segment else None)
     return recorder.main(session_config(args), args.run, Path(args.out), stop_on_signals(),
-                         Path(args.router_config) if args.router_config else None, segment)
+                         Path(args.router_config) if args.router_config else None, segment, args.wait_release)
 
 
 def cmd_acl(args: argparse.Namespace) -> int:

@@ -1,10 +1,12 @@
 """Carrying out a fault plan during ``mrta run``: kill, stall or restart roles and slow, drop or cut a
-hub's link, at the ticks the plan names (the world's progress drives it).
+hub's link, at the ticks the plan names (the world's progress, its commits as the deployment hears
+them on the bus, drives it).
 
 A role the plan restarts (a killed hub's ``until``, a restarted recorder) is started ahead, when the
-plan begins, as a spare that loads everything and waits (``--wait-release``); at the planned tick it
-is released and connects at once. Started only then, it would spend seconds on Python's start on a
-loaded machine while the run goes on, and might come back after the run has ended."""
+plan begins, as a spare that loads everything, connects and waits (``--wait-release``), holding a
+spare's liveliness token; at the planned tick it is released and takes the role at once (its role's
+token says when). Started only then, it would spend seconds on Python's start on a loaded machine
+while the run goes on, and might come back after the run has ended."""
 
 from __future__ import annotations
 
@@ -27,39 +29,47 @@ class FaultInjector:
         self.d = deployment
         self.pending = sorted(((f.at, "do", f) for f in plan.faults), key=lambda x: x[0])
         self.log: list[str] = []
-        self._spares: dict[int, str] = {}  # id of a fault -> the name of the spare that ends it
+        self._spares: dict[int, tuple[str, int]] = {}  # id of a fault -> the role and number of its spare
         recorders = 0
         for f in sorted(plan.faults, key=lambda f: f.at):
             if f.kind == "kill-hub" and f.until is not None:
-                self._spares[id(f)] = self._spare(acl.hub_role(f.hub), list(self.d._args[acl.hub_role(f.hub)]))
+                self._spare(f, acl.hub_role(f.hub), list(self.d.commands[acl.hub_role(f.hub)]))
             elif f.kind == "restart-recorder":
                 recorders += 1
-                self._spares[id(f)] = self._spare(acl.RECORDER, self._recorder_args(recorders, f))
+                self._spare(f, acl.RECORDER, self._recorder_args(recorders, f))
 
-    def _spare(self, role: str, args: list[str]) -> str:
-        name = f"{role}.spare{len(self._spares)}"
-        self.d._spawn(name, args + ["--wait-release"]).follow()
-        return name
+    def _spare(self, f, role: str, args: list[str]) -> None:
+        n = len(self._spares)
+        self.d.spawn(role, args + ["--wait-release", str(n)], name=self._name(role, n))
+        self._spares[id(f)] = (role, n)
+
+    @staticmethod
+    def _name(role: str, n: int) -> str:
+        return f"{role}.spare{n}"
 
     def _recorder_args(self, index: int, f) -> list[str]:
         d = self.d
         segment = d.logs / f"{d.run}.seg{index}.mcap"
         previous = d.mcap if index == 1 else d.logs / f"{d.run}.seg{index - 1}.mcap"
-        args = list(d._args[acl.RECORDER])
+        args = list(d.commands[acl.RECORDER])
         args[args.index("--out") + 1] = str(segment)
         restarted = f.at if f.until is None else f.until
         return args + ["--segment", str(index), "--previous", previous.name,
                        "--gap", f"recorder killed at tick {f.at}, restarted at tick {restarted}: messages in between "
                        "are not recorded"]
 
-    def _release(self, f, role: str, ready: str) -> None:
-        """The spare of this fault takes the role: released, connected, ready."""
+    def _release(self, f) -> None:
+        """The spare of this fault takes the role: waiting (its spare's token), released, ready (the
+        role's token once more)."""
         d = self.d
-        spare = d.processes.pop(self._spares.pop(id(f)))
-        spare.wait_line("spare: waiting", d.start_timeout)
+        assert d.watcher is not None
+        role, n = self._spares.pop(id(f))
+        spare = d.processes.pop(self._name(role, n))
+        d.wait_alive({acl.spare_token(role, n): (1, spare)})
+        before = d.watcher.appeared(role)
         spare.popen.send_signal(signal.SIGUSR1)
         d.processes[role] = spare
-        spare.wait_line(ready, d.start_timeout)
+        d.wait_alive({role: (before + 1, spare)})
 
     def after_tick(self, tick: int) -> None:
         while self.pending and self.pending[0][0] <= tick + 1:
@@ -82,11 +92,7 @@ class FaultInjector:
         elif f.kind == "stall-hub":
             d.processes[role].popen.send_signal(signal.SIGSTOP)
         elif f.kind == "restart-router":
-            router = d.processes["router"]
-            router.popen.kill()
-            router.popen.wait()
-            args = [a for a in d._args["router"] if a != "--listen"] + ["--listen", d.locator]
-            d.respawn("router", args).wait_line("router: listening on", d.start_timeout)
+            d.restart_router()
         elif f.kind == "restart-recorder":
             d.processes[acl.RECORDER].popen.kill()
             if f.until is None:
@@ -102,7 +108,7 @@ class FaultInjector:
         d = self.d
         self._note(f"end of {f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
         if f.kind == "kill-hub":
-            self._release(f, acl.hub_role(f.hub), f"hub {f.hub}: ready")
+            self._release(f)
         elif f.kind == "stall-hub":
             d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGCONT)
         elif f.kind == "restart-recorder":
@@ -112,6 +118,6 @@ class FaultInjector:
 
     def _restart_recorder(self, f) -> None:
         d = self.d
-        spare = self._spares[id(f)]
-        d.segments.append(Path(d._args[spare][d._args[spare].index("--out") + 1]))
-        self._release(f, acl.RECORDER, "recorder: writing")
+        args = d.commands[self._name(*self._spares[id(f)])]
+        d.segments.append(Path(args[args.index("--out") + 1]))
+        self._release(f)

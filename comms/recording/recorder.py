@@ -115,9 +115,9 @@ def _publish_ns(sample: zenoh.Sample, fallback: int) -> int:
 
 
 def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
-         segment: dict[str, str] | None = None) -> int:
+         segment: dict[str, str] | None = None, spare: int | None = None) -> int:
     """``segment``: for a recorder started again, its index, the previous segment and the gap."""
-    node = Node(conf, wire.Keys(run), RECORDER)
+    node = Node(conf, wire.Keys(run), RECORDER, spare=spare, stop=stop)
     out.parent.mkdir(parents=True, exist_ok=True)
     sink = McapSink(out, {"run": run})
     if router_config is not None:

@@ -188,3 +188,10 @@ def test_acl_tls_writes_a_run_pki_and_a_router_config_on_tls(tmp_path):
     assert names.get_values_for_type(x509.DNSName) == ["router"]
     assert [str(a) for a in names.get_values_for_type(x509.IPAddress)] == ["10.213.0.1"]
     assert mrta("acl", "--tls").returncode == 2
+
+
+def test_a_unix_socket_never_leaves_this_machine():
+    """mrta run's watcher reaches a router over its Unix socket (also across network namespaces)."""
+    parser = argparse.ArgumentParser()
+    add_connection_flags(parser)
+    session_config(parser.parse_args(["--connect", "unixsock-stream//tmp/mrta-x/router.sock", "--run", "r"]))

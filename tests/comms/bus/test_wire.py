@@ -75,6 +75,38 @@ def test_acl_follows_the_graph():
     assert recorder_puts == []
 
 
+def test_the_watcher_hears_progress_and_results_and_publishes_nothing():
+    keys = wire.Keys("r")
+    for tls in (False, True):
+        acl = access_control(build("ring", 5), keys, planner=False, tls=tls)
+        rules = _rules_for(acl, "watcher")
+        hears = {k for r in rules if r.get("flows") == ["egress"] and "put" in r["messages"] for k in r["key_exprs"]}
+        assert hears == {keys.start, keys.commit, keys.results, keys.viz_all}
+        assert not [r for r in rules if r.get("flows") == ["ingress"] and "put" in r["messages"]]
+        asks = {k for r in rules if "query" in r["messages"] for k in r["key_exprs"]}
+        assert asks == {"@/*/router"}  # where a router listens, from its admin space
+        watches = {k for r in rules if "liveliness_token" in r["messages"] and r["flows"] == ["egress"]
+                   for k in r["key_exprs"]}
+        assert watches == {f"{keys.prefix}/alive/**"}  # the roles' tokens and the spares'
+        local = [s for s in acl["subjects"] if s.get("link_protocols")]
+        # over TLS the watcher on a router's Unix socket (no certificate there) has the same rules, no more
+        assert local == ([{"id": "watcher-local", "usernames": ["watcher"], "link_protocols": ["unixsock-stream"]}]
+                         if tls else [])
+        assert not tls or _rules_for(acl, "watcher-local") == rules
+
+
+def test_a_role_declares_only_its_own_token_and_its_spares_and_the_world_sees_no_spare():
+    keys = wire.Keys("r")
+    acl = access_control(build("ring", 5), keys, planner=False)
+    for role in ("hub1", "recorder", "world"):
+        declares = {k for r in _rules_for(acl, role) if "liveliness_token" in r["messages"]
+                    and r["flows"] == ["ingress"] for k in r["key_exprs"]}
+        assert declares == {keys.alive(role), keys.alive(f"{role}/spare/*")}
+    world_sees = {k for r in _rules_for(acl, "world") if "liveliness_token" in r["messages"]
+                  and r["flows"] == ["egress"] for k in r["key_exprs"]}
+    assert world_sees == {keys.alive_all}  # one chunk under alive/: a spare's token is not a role's
+
+
 def test_router_config_is_complete_and_json():
     conf = router_config(build("ring", 5), wire.Keys("r"), "/tmp/users.txt", planner=True)
     text = json.dumps(conf)
