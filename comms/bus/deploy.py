@@ -121,6 +121,7 @@ class Deployment:
         self.proxies: dict[int, FaultProxy] = {}
         self.segments = [self.mcap]
         self.watcher: Watcher | None = None
+        self.injector: FaultInjector | None = None
 
     @property
     def live(self) -> LiveView | None:
@@ -232,6 +233,8 @@ class Deployment:
                                          "--sim-config", str(settings)])
         if self.planner:
             self.spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)])
+        if self.faults:
+            self.injector = FaultInjector(self, self.faults)  # its spares start with the roles
         wait_for = [acl.RECORDER, acl.WATCHER] + ([acl.PLANNER] if self.planner else [])
         world_args = ["world", *self._connection(acl.WORLD), "--sim-config", str(settings),
                       "--wait-for", ",".join(wait_for), "--round-timeout", str(self.round_timeout),
@@ -241,14 +244,14 @@ class Deployment:
         if not self.viz:
             world_args.append("--no-viz")
         self.spawn(acl.WORLD, world_args)
-        self.wait_alive({role: (1, p) for role, p in self.processes.items() if role not in self.routers})
+        self.wait_alive({role: (1, self.processes[role]) for role in acl.roles(self.hubs, planner=self.planner)
+                         if role != acl.WATCHER})
 
     def results(self, on_progress=None) -> list[wire.ResultsMsg]:
         """Wait for the world to finish; its results, one per trial, as the watcher heard them. Each
         tick's commit is progress (``on_progress(trial, t)``) and moves the fault plan on."""
         assert self.watcher is not None
         world = self.processes[acl.WORLD]
-        injector = FaultInjector(self, self.faults) if self.faults else None
         results: dict[int, wire.ResultsMsg] = {}
         done = -1  # the last tick committed, counted over the trials
         code: int | None = None
@@ -266,8 +269,8 @@ class Deployment:
                 results.setdefault(msg.trial, msg)
             elif isinstance(msg, wire.CommitMsg) and msg.trial * self.config.horizon + msg.t > done:
                 done = msg.trial * self.config.horizon + msg.t
-                if injector is not None:
-                    injector.after_tick(done)
+                if self.injector is not None:
+                    self.injector.after_tick(done)
                 if on_progress is not None:
                     on_progress(msg.trial, msg.t)
         if code != 0 or len(results) != self.config.trials:
