@@ -72,7 +72,8 @@ class Watcher:
 
 class MapBridge:
     def __init__(self, keys: wire.Keys) -> None:
-        from foxglove.channels import GeoJsonChannel  # only a live view needs foxglove: not every mrta run
+        # only a live view needs foxglove, not every mrta run
+        from foxglove.channels import GeoJsonChannel
 
         self.keys = keys
         self.hubs = GeoJsonChannel("/map/hubs")

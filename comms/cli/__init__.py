@@ -5,6 +5,9 @@ Each command group has its module (:mod:`.episodes`, :mod:`.roles`, :mod:`.recor
 share: the one-line errors, the progress bar, and the configuration flags, which are generated from
 the configuration's fields (name, type, choices, default, description) so that a new setting is a
 flag of every command that runs episodes.
+
+A command builds only its own parser and imports only what it uses (:data:`COMMANDS` says which
+module holds it): a role of ``mrta run`` starts without the modules of the other commands.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import enum
+import importlib
 import sys
 import time
 import types
@@ -19,18 +23,19 @@ import typing
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
-from pydantic import BaseModel
-
-from agents import registry
-from agents.policy import PolicyError
-from world.config import ConfigError, SimulationConfig, load_schedule
-from world.graphs import GraphError
-from world.reference import SWITCHES, parse_switches
-
 if TYPE_CHECKING:
     from comms.cluster import Executor
+    from world.config import SimulationConfig
 
 EXIT_USAGE = 2
+COMMANDS = {
+    "simulate": "episodes", "run": "episodes", "compare": "episodes",
+    "analyze": "recordings", "audit": "recordings", "replay": "recordings", "plot": "recordings",
+    "router": "roles", "world": "roles", "hub": "roles", "planner": "roles", "record": "roles", "acl": "roles",
+    "graph": "experiments", "bench": "experiments", "sweep": "experiments", "report": "experiments",
+    "optimum": "optimum", "check-policy": "policies",
+}
+"""Each command and the module of its group (whose ``COMMANDS`` builds its parser)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -59,6 +64,9 @@ def progress_bar(label: str):
 
 def policy_ref(value: str) -> str:
     """A policy's name or path, resolved (imported and checked) as the flag is read."""
+    from agents import registry
+    from world.config import ConfigError
+
     try:
         registry.spec(value)
     except ConfigError as e:
@@ -68,6 +76,8 @@ def policy_ref(value: str) -> str:
 
 def _flag_kind(name: str, annotation: Any) -> dict[str, Any]:
     """argparse's type and choices for one setting, from its annotation."""
+    from agents import registry
+
     if name == "policy":
         return {"type": policy_ref, "metavar": "{" + ",".join(registry.names()) + "}|MODULE:NAME"}
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
@@ -100,6 +110,11 @@ POLICY_HELP = (": a name, or package.module:Name for a policy from outside the p
 def add_episode_flags(p: argparse.ArgumentParser, config_flag: str = "--config") -> None:
     """The flags of one configuration (every command that runs episodes): one per setting, as
     ``--kebab-name``; a policy's parameter table is set in the file only."""
+    from pydantic import BaseModel
+
+    from agents import registry
+    from world.reference import SWITCHES
+
     g = p.add_argument_group("configuration (defaults: the paper's default configuration)")
     g.add_argument(config_flag, dest="config", metavar="FILE.toml",
                    help="TOML (or .json) file with any of the settings below; flags override it")
@@ -122,6 +137,10 @@ def add_episode_flags(p: argparse.ArgumentParser, config_flag: str = "--config")
 
 def config_from(args: argparse.Namespace, **changes: Any) -> SimulationConfig:
     """The configuration of the flags (and the file they name), through the one loader."""
+    from agents import registry
+    from world.config import ConfigError, load_schedule
+    from world.reference import SWITCHES, parse_switches
+
     names = registry.Config.model_fields
     if getattr(args, "graph_schedule", None):
         changes = {"schedule": load_schedule(args.graph_schedule)} | changes
@@ -165,28 +184,38 @@ def executor_from(args: argparse.Namespace) -> Iterator[Executor]:
         executor.close()
 
 
-def parser() -> argparse.ArgumentParser:
-    from comms.cli import episodes, experiments, optimum, policies, recordings, roles
-
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser: of ``command`` alone if it is one, else of every command."""
     p = _Parser(prog="mrta", description="Decentralized dynamic multi-robot task allocation: drones at hubs "
                 "deliver packages with time windows under stochastic travel times and communication limits.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for group in (episodes, recordings, roles, experiments, optimum, policies):
-        group.add_commands(sub)
+    for name, group in COMMANDS.items():
+        if command not in COMMANDS or name == command:
+            importlib.import_module(f"comms.cli.{group}").COMMANDS[name](sub)
     return p
 
 
+def _usage_errors() -> tuple[type[Exception], ...]:
+    from agents.policy import PolicyError
+    from world.config import ConfigError
+    from world.graphs import GraphError
+
+    return ConfigError, GraphError, PolicyError
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = parser()
-    args = p.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser(argv[0] if argv else None).parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, GraphError, PolicyError) as e:
-        print(f"mrta {args.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
-        return EXIT_USAGE
     except OSError as e:  # a file or folder given that cannot be written or read
         print(f"mrta {args.command}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("mrta: interrupted", file=sys.stderr)
         return 130
+    except ValueError as e:  # the usage errors are ValueErrors: only those become one line
+        if not isinstance(e, _usage_errors()):
+            raise
+        print(f"mrta {args.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return EXIT_USAGE

@@ -161,12 +161,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _simulate(sub)
-    _run(sub)
-    _compare(sub)
-
-
 def _simulate(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("simulate", help="run trials in this process (hubs on an in-memory bus)",
                        description="Run trials of one configuration in-process; each hub plans from what the "
@@ -222,3 +216,6 @@ def _compare(sub: argparse._SubParsersAction) -> None:
     add_cluster_flag(c)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_compare)
+
+
+COMMANDS = {"simulate": _simulate, "run": _run, "compare": _compare}

@@ -87,13 +87,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _graph(sub)
-    _bench(sub)
-    _sweep(sub)
-    _report(sub)
-
-
 def _graph(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser("graph", help="print a communication graph's edges and gamma",
                        description="Print which hubs each hub observes, and the information group number gamma.")
@@ -149,3 +142,6 @@ def _report(sub: argparse._SubParsersAction) -> None:
                          "on common random numbers (mean difference and 95%% interval).")
     rpt.add_argument("dir", metavar="DIR", help="the --out folder of 'mrta sweep' (or a folder of such folders)")
     rpt.set_defaults(func=cmd_report)
+
+
+COMMANDS = {"graph": _graph, "bench": _bench, "sweep": _sweep, "report": _report}

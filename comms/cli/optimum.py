@@ -81,7 +81,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
+def _optimum(sub: argparse._SubParsersAction) -> None:
     o = sub.add_parser("optimum", help="per episode, the most packages a clairvoyant fleet could deliver (CP-SAT)",
                        description="For each trial, knowing every package and every flight time the world would "
                        "draw, the most packages the fleet could deliver in time (OR-Tools CP-SAT: optional "
@@ -100,3 +100,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--workers", type=int, help="processes for the policies' trials (default: one per core)")
     o.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     o.set_defaults(func=cmd_optimum)
+
+
+COMMANDS = {"optimum": _optimum}

@@ -65,7 +65,7 @@ def cmd_check_policy(args: argparse.Namespace) -> int:
     return 0 if passed else 1
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
+def _check_policy(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser(
         "check-policy", help="run the conformance suite every built-in policy passes on a policy",
         description="Check a policy (a name, or package.module:Name for one from outside the package) against "
@@ -82,3 +82,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="skip the deployed run over Zenoh (the other checks run in this process)")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     c.set_defaults(func=cmd_check_policy)
+
+
+COMMANDS = {"check-policy": _check_policy}

@@ -114,13 +114,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _analyze(sub)
-    _audit(sub)
-    _replay(sub)
-    _plot(sub)
-
-
 def _analyze(sub: argparse._SubParsersAction) -> None:
     an = sub.add_parser("analyze", help="results, per-hub figures and communication cost from a recording",
                         description="Everything from an MCAP recording alone: the run's results (as 'mrta run' "
@@ -161,3 +154,6 @@ def _plot(sub: argparse._SubParsersAction) -> None:
     pt.add_argument("--out", default=".", help="folder for the PNG files (default: here)")
     pt.add_argument("--trial", type=int, default=0)
     pt.set_defaults(func=cmd_plot)
+
+
+COMMANDS = {"analyze": _analyze, "audit": _audit, "replay": _replay, "plot": _plot}

@@ -6,17 +6,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agents.registry import spec
-from comms.bus.node import add_connection_flags, layered_config, session_config, stop_on_signals
 from comms.cli import add_episode_flags, config_from
-from world.config import ConfigError
 
 
 def cmd_router(args: argparse.Namespace) -> int:
     from comms.bus import router
     from comms.bus.acl import SCOUTING_OFF
-    from comms.bus.node import checked, tls_files
+    from comms.bus.node import checked, layered_config, stop_on_signals, tls_files
     from comms.bus.tls import router_tls
+    from world.config import ConfigError
 
     overrides: dict = {"mode": "router", "scouting": SCOUTING_OFF, "adminspace": {"enabled": True}}
     files = tls_files(args)
@@ -36,6 +34,7 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 def cmd_world(args: argparse.Namespace) -> int:
     from comms.bus import world_node
+    from comms.bus.node import session_config, stop_on_signals
 
     config = config_from(args)
     wait_for = {r for r in args.wait_for.split(",") if r}
@@ -46,6 +45,8 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 def cmd_hub(args: argparse.Namespace) -> int:
     from comms.bus import hub_node
+    from comms.bus.node import session_config, stop_on_signals
+    from world.config import ConfigError
 
     config = config_from(args)
     if not 1 <= args.hub <= config.depots:
@@ -55,11 +56,13 @@ def cmd_hub(args: argparse.Namespace) -> int:
 
 def cmd_planner(args: argparse.Namespace) -> int:
     from comms.bus import planner_node
+    from comms.bus.node import session_config, stop_on_signals
 
     return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals(), args.wait_release)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    from comms.bus.node import session_config, stop_on_signals
     from comms.recording import recorder
 
     segment = ({"index": str(args.segment), "previous": args.previous or "", "gap": args.gap or ""}
@@ -69,8 +72,10 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
+    from agents.registry import spec
     from comms.bus import acl
     from comms.bus.wire import Keys
+    from world.config import ConfigError
 
     config = config_from(args)
     g = config.comm_schedule()
@@ -93,15 +98,6 @@ def cmd_acl(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _router(sub)
-    _world(sub)
-    _hub(sub)
-    _planner(sub)
-    _record(sub)
-    _acl(sub)
-
-
 def _router(sub: argparse._SubParsersAction) -> None:
     ro = sub.add_parser("router", help="a Zenoh router (a role of 'mrta run', alone)",
                         description="A Zenoh router in this Python process; prints the locators it listens on.")
@@ -118,6 +114,8 @@ def _router(sub: argparse._SubParsersAction) -> None:
 
 
 def _world(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.node import add_connection_flags
+
     w = sub.add_parser("world", help="the world process: clock, physics, package arrivals, claims",
                        description="The world: publishes each hub's packages and its drones' outcomes, waits "
                        "for the hubs' proposals in lockstep, dispatches, resolves claims; prints one JSON "
@@ -134,6 +132,8 @@ def _world(sub: argparse._SubParsersAction) -> None:
 
 
 def _hub(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.node import add_connection_flags
+
     h = sub.add_parser("hub", help="one hub process: plans for its own drones from what it hears",
                        description="One hub: keeps its information set from what the router lets it hear and "
                        "plans for its idle drones with the configured policy.")
@@ -144,6 +144,8 @@ def _hub(sub: argparse._SubParsersAction) -> None:
 
 
 def _planner(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.node import add_connection_flags
+
     pl = sub.add_parser("planner", help="the fleet planner of a global-view policy (scoba)",
                         description="The one centralised role: hears every hub's sensed packages and idle "
                         "drones and answers each hub with its drones' dispatches (complete graph only).")
@@ -153,6 +155,8 @@ def _planner(sub: argparse._SubParsersAction) -> None:
 
 
 def _record(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.node import add_connection_flags
+
     rec = sub.add_parser("record", help="record every message of a run to MCAP",
                          description="Subscribe to mrta/<run>/** and write every message to one MCAP file.")
     add_connection_flags(rec)
@@ -181,3 +185,6 @@ def _acl(sub: argparse._SubParsersAction) -> None:
                    help="with --tls: a host name or address clients reach the router by, in its certificate "
                    "(repeatable; default localhost and 127.0.0.1)")
     a.set_defaults(func=cmd_acl)
+
+
+COMMANDS = {"router": _router, "world": _world, "hub": _hub, "planner": _planner, "record": _record, "acl": _acl}
