@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from world.scenario import EARTH_RADIUS_KM
+from world.tasks import Task
 from world.world import World
 
 RECENT = 15.0
@@ -40,8 +41,13 @@ def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
 
 def tick_geojson(world: World, t: int) -> dict:
     """Drones, and packages open or ended in the last ``RECENT`` minutes, at step t."""
-    features = [_point(float(lat), float(lon), COLOURS["drone"], name=f"drone {d}", hub=world.hub_of[d])
-                for d, (lat, lon) in enumerate(world.drone_positions(float(t)))]
+    return map_geojson(t, world.drone_positions(float(t)), world.hub_of, world.package_states(t))
+
+
+def map_geojson(t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]]) -> dict:
+    """:func:`tick_geojson` from what it reads of the world at step t (so that it can be built later)."""
+    features = [_point(float(lat), float(lon), COLOURS["drone"], name=f"drone {d}", hub=hub_of[d])
+                for d, (lat, lon) in enumerate(positions)]
     features += [_point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
-                 for k, state in world.package_states(t) if state == "open" or k.deadline >= t - RECENT]
+                 for k, state in states if state == "open" or k.deadline >= t - RECENT]
     return {"type": "FeatureCollection", "features": features}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import sys
 import threading
 import time
@@ -25,8 +26,8 @@ from comms.bus.node import Node
 from world.clock import run_world
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
-from world.viz import hubs_geojson, tick_geojson
-from world.world import EpisodeResult, PackageOutcome
+from world.viz import hubs_geojson, map_geojson
+from world.world import EpisodeResult, PackageOutcome, drone_hubs
 
 
 class Stopped(Exception):
@@ -276,6 +277,41 @@ class ZenohTransport:
         self.node.publish(self.node.keys.commit, msg)
 
 
+class MapTopic:
+    """Each tick's map (``P/world/viz/map``), built and published on a thread of its own, off the
+    lockstep's path: the loop only takes what the map shows of the tick (the drones' positions, the
+    packages' states), and the thread works while the loop waits for the hubs. Every tick's map is
+    published, in order; :meth:`flush` waits until all of them are."""
+
+    def __init__(self, node: Node, hub_of: list[int]) -> None:
+        self._node = node
+        self._hub_of = hub_of
+        self._pending: queue.Queue = queue.Queue()
+        self._thread = threading.Thread(target=self._publish, name="map", daemon=True)
+        self._thread.start()
+
+    def tick(self, world, t: int) -> None:
+        self._pending.put((t, world.drone_positions(float(t)), world.package_states(t)))
+
+    def _publish(self) -> None:
+        while (item := self._pending.get()) is not None:
+            t, positions, states = item
+            try:
+                self._node.publish(self._node.keys.viz_map, wire.GeoJSON(
+                    geojson=json.dumps(map_geojson(t, positions, self._hub_of, states))))
+            except (zenoh.ZError, ValueError) as e:  # a lost map must not stop the maps after it
+                print(f"world: map of tick {t} not published: {e}", file=sys.stderr, flush=True)
+            finally:
+                self._pending.task_done()
+
+    def flush(self) -> None:
+        self._pending.join()
+
+    def close(self) -> None:
+        self._pending.put(None)
+        self._thread.join()
+
+
 def results_msg(trial: int, r: EpisodeResult) -> wire.ResultsMsg:
     return wire.ResultsMsg(
         trial=trial, packages=r.packages, delivered=r.delivered, wasted_trips=r.wasted_trips,
@@ -313,6 +349,7 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
     node = Node(conf, wire.Keys(run), WORLD, spare=spare, stop=stop)
     hubs = list(range(1, config.depots + 1))
+    maps: MapTopic | None = None
     try:
         wait_for_roles(node, {hub_role(h) for h in hubs} | set(wait_for), start_timeout, stop)
         transport: ZenohTransport | None = None
@@ -332,6 +369,7 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
         if viz:
             node.publish(node.keys.viz_hubs, wire.GeoJSON(geojson=json.dumps(
                 hubs_geojson(scenario.hubs, scenario.sensing_radius_km))))
+            maps = MapTopic(node, drone_hubs(config.drones, config.depots))
         for trial in range(config.trials):
             world = setup.world(config, trial)
             transport = ZenohTransport(node, liveness, config, trial, world, round_timeout=round_timeout,
@@ -339,8 +377,8 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
             node.publish(node.keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))
 
             def on_tick(t: int, world=world, trial=trial) -> None:
-                if viz:
-                    node.publish(node.keys.viz_map, wire.GeoJSON(geojson=json.dumps(tick_geojson(world, t))))
+                if maps is not None:
+                    maps.tick(world, t)
                 print(f"tick {trial} {t}", flush=True)
 
             started = time.perf_counter()
@@ -357,6 +395,8 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
                 wait_for_roles(node, set(wait_for), round_timeout, stop)
             except TimeoutError as e:
                 transport._note(f"{str(e).removeprefix('world: ')}: trial {trial}'s results published all the same")
+            if maps is not None:
+                maps.flush()  # the trial's maps before its results
             node.publish(node.keys.results, msg)
             print(msg.model_dump_json(), flush=True)
         return 0
@@ -367,4 +407,6 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[
         print(e, file=sys.stderr)
         return 1
     finally:
+        if maps is not None:
+            maps.close()
         node.close()

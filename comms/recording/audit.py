@@ -134,7 +134,9 @@ class RecordedDecisions:
         commit = self._commit[1]
         last = r == commit.rounds
         absent = frozenset(commit.absent) if last else self._absent
-        heard = {h: p.core() for h in self._hubs
+        # decisions only: a recorded planning time is a hub's claim (the world bounded it by what it
+        # measured; a forged one could even overflow the step's sum)
+        heard = {h: p.core()._replace(planning_s=0.0) for h in self._hubs
                  if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches
             for h, p in heard.items():
