@@ -100,6 +100,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = batch_output(config, results, time.perf_counter() - started, iterative=spec(config.policy).iterative)
     out["run"] = deployment.run
     out["mcap"] = str(deployment.mcap)
+    # the world's loop alone (its wall time per trial), without the processes' start and stop
+    out["ticks_per_s"] = config.horizon * len(results) / sum(r.wall_time for r in results)
     if faults is not None:
         out["segments"] = [str(p) for p in deployment.segments]
     if args.per_package:
@@ -110,6 +112,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(out))
     else:
         results_table(out)
+        print(f"  {'world loop':<24}{out['ticks_per_s']:.0f} ticks/s")
         print(f"  {'recording':<24}{out['mcap']}")
     for h, why in faulty.items():
         print(f"mrta run: hub {h} was taken out of the run: {why}", file=sys.stderr)

@@ -1,3 +1,4 @@
+import argparse
 import json
 import subprocess
 import sys
@@ -173,3 +174,46 @@ def test_flags_keep_their_types_and_meaning():
     assert cli.config_from(p.parse_args(["simulate"])).undirected is False
     hub = p.parse_args(["hub", "--hub", "1", "--run", "r", "--sim-config", "c.toml"])
     assert hub.config == "c.toml"
+
+
+def test_the_command_table_names_every_command_and_its_group():
+    from comms import cli
+
+    full = cli.parser()
+    choices = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert set(choices) == set(cli.COMMANDS)
+    for name, group in cli.COMMANDS.items():
+        alone = cli.parser(name)
+        sub = next(a for a in alone._actions if isinstance(a, argparse._SubParsersAction))
+        assert list(sub.choices) == [name], group
+
+
+@pytest.mark.parametrize("role,absent", [
+    ("router", ["agents.registry", "scipy.stats", "scipy.optimize", "matplotlib", "mcap", "foxglove"]),
+    ("hub", ["scipy.stats", "matplotlib", "mcap", "foxglove", "comms.bus.deploy"]),
+    ("world", ["scipy.stats", "matplotlib", "mcap", "foxglove", "comms.bus.deploy"]),
+    ("record", ["agents.registry", "scipy.stats", "matplotlib", "foxglove"]),
+])
+def test_a_role_imports_only_what_it_uses(role, absent):
+    """A role process builds only its own parser: the other commands' modules stay unimported."""
+    probe = (f"import sys; from comms.bus import {'hub_node, world_node' if role in ('hub', 'world') else 'node'}; "
+             f"from comms import cli; cli.parser({role!r}); "
+             "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+             "('agents', 'scipy', 'matplotlib', 'mcap', 'foxglove', 'comms'))))")
+    if role == "record":
+        probe = probe.replace("from comms.bus import node", "from comms.recording import recorder")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    loaded = set(out.stdout.split())
+    assert not [m for m in absent if m in loaded or any(x.startswith(m + ".") for x in loaded)], loaded
+
+
+def test_run_reports_the_worlds_ticks_per_second(tmp_path):
+    out = mrta("run", "--horizon", "20", "--arrivals-until", "10", "--trials", "1", "--json", "--logs", str(tmp_path),
+               timeout=180)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["ticks_per_s"] == pytest.approx(20 / data["wall_time_per_trial_s"])
+    human = mrta("run", "--horizon", "20", "--arrivals-until", "10", "--trials", "1", "--logs", str(tmp_path),
+                 timeout=180)
+    assert human.returncode == 0 and "ticks/s" in human.stdout
