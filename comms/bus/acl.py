@@ -47,13 +47,16 @@ import json
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
-
-import networkx as nx
+from typing import TYPE_CHECKING
 
 from comms.bus.private import private_dir, private_write
 from comms.bus.tls import UNIX_SOCKET, TlsFiles, client_tls, router_tls
-from comms.bus.wire import Keys
-from world.comm_schedule import CommSchedule
+
+if TYPE_CHECKING:  # the model's types: a router's process imports none of the model
+    import networkx as nx
+
+    from comms.bus.wire import Keys
+    from world.comm_schedule import CommSchedule
 
 SCOUTING_OFF = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
 WORLD, RECORDER, PLANNER, WATCHER = "world", "recorder", "planner", "watcher"
@@ -117,6 +120,8 @@ def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: boo
                    peers: list[str] = ()) -> dict:
     """The ACL of one router, for a graph or a graph schedule; ``tls``: subjects also matched on
     certificate common names; ``peers``: the other routers of a run with sites (see the module's docstring)."""
+    from world.comm_schedule import CommSchedule
+
     rules: list[dict] = []
     subjects: list[dict] = []
     policies: list[dict] = []

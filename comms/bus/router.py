@@ -22,7 +22,7 @@ def locators(session: zenoh.Session, router: zenoh.ZenohId | None = None) -> lis
 
 
 def main(conf: zenoh.Config, stop) -> int:
-    from comms.bus.node import open_session
+    from comms.bus.session import open_session
 
     session = open_session(conf)
     try:

@@ -195,12 +195,13 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
-def _usage_errors() -> tuple[type[Exception], ...]:
-    from agents.policy import PolicyError
-    from world.config import ConfigError
-    from world.graphs import GraphError
+USAGE_ERRORS = (("world.config", "ConfigError"), ("world.graphs", "GraphError"), ("agents.policy", "PolicyError"))
+"""The errors that end a command with one line and exit status 2."""
 
-    return ConfigError, GraphError, PolicyError
+
+def _usage_errors() -> tuple[type[Exception], ...]:
+    # one of them can only have been raised if its module is loaded: none is imported just to be caught
+    return tuple(getattr(sys.modules[module], name) for module, name in USAGE_ERRORS if module in sys.modules)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -85,7 +85,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     import zenoh
 
     from comms.bus.acl import client_config
-    from comms.bus.node import LINGER, layered_config, open_session, role_credentials, stop_on_signals
+    from comms.bus.node import LINGER
+    from comms.bus.session import (
+        layered_config,
+        open_session,
+        role_credentials,
+        stop_on_signals,
+    )
     from comms.recording.replay import replay
 
     rec = _recording(args.mcap)

@@ -12,9 +12,14 @@ from comms.cli import add_episode_flags, config_from
 def cmd_router(args: argparse.Namespace) -> int:
     from comms.bus import router
     from comms.bus.acl import SCOUTING_OFF
-    from comms.bus.node import checked, layered_config, stop_on_signals, tls_files
+    from comms.bus.session import (
+        checked,
+        layered_config,
+        refused,
+        stop_on_signals,
+        tls_files,
+    )
     from comms.bus.tls import router_tls
-    from world.config import ConfigError
 
     overrides: dict = {"mode": "router", "scouting": SCOUTING_OFF, "adminspace": {"enabled": True}}
     files = tls_files(args)
@@ -24,17 +29,17 @@ def cmd_router(args: argparse.Namespace) -> int:
         overrides["transport"] = {"link": {"tls": router_tls(files)}}
     if args.users:
         if not Path(args.users).is_file():
-            raise ConfigError(f"{args.users}: user table does not exist")
+            raise refused(f"{args.users}: user table does not exist")
         overrides.setdefault("transport", {})["auth"] = {"usrpwd": {"dictionary_file": args.users}}
     if args.zenoh_config and not Path(args.zenoh_config).is_file():
-        raise ConfigError(f"{args.zenoh_config}: router configuration does not exist")
+        raise refused(f"{args.zenoh_config}: router configuration does not exist")
     conf = checked(layered_config(args.zenoh_config, overrides), role=None, insecure=args.insecure)
     return router.main(conf, stop_on_signals())
 
 
 def cmd_world(args: argparse.Namespace) -> int:
     from comms.bus import world_node
-    from comms.bus.node import session_config, stop_on_signals
+    from comms.bus.session import session_config, stop_on_signals
 
     config = config_from(args)
     wait_for = {r for r in args.wait_for.split(",") if r}
@@ -45,7 +50,7 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 def cmd_hub(args: argparse.Namespace) -> int:
     from comms.bus import hub_node
-    from comms.bus.node import session_config, stop_on_signals
+    from comms.bus.session import session_config, stop_on_signals
     from world.config import ConfigError
 
     config = config_from(args)
@@ -56,13 +61,13 @@ def cmd_hub(args: argparse.Namespace) -> int:
 
 def cmd_planner(args: argparse.Namespace) -> int:
     from comms.bus import planner_node
-    from comms.bus.node import session_config, stop_on_signals
+    from comms.bus.session import session_config, stop_on_signals
 
     return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals(), args.wait_release)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from comms.bus.node import session_config, stop_on_signals
+    from comms.bus.session import session_config, stop_on_signals
     from comms.recording import recorder
 
     segment = ({"index": str(args.segment), "previous": args.previous or "", "gap": args.gap or ""}
@@ -107,14 +112,14 @@ def _router(sub: argparse._SubParsersAction) -> None:
                     help="router configuration (JSON5), e.g. the output of 'mrta acl'")
     ro.add_argument("--run", default="", help="(unused by the router; accepted for symmetry)")
     ro.add_argument("--users", metavar="FILE", help="the user table ('user:password' lines), if not the configuration's")
-    from comms.bus.node import add_tls_flags
+    from comms.bus.session import add_tls_flags
 
     add_tls_flags(ro.add_argument_group("TLS (the router's certificate and key; clients' certificates are required)"))
     ro.set_defaults(func=cmd_router)
 
 
 def _world(sub: argparse._SubParsersAction) -> None:
-    from comms.bus.node import add_connection_flags
+    from comms.bus.session import add_connection_flags
 
     w = sub.add_parser("world", help="the world process: clock, physics, package arrivals, claims",
                        description="The world: publishes each hub's packages and its drones' outcomes, waits "
@@ -132,7 +137,7 @@ def _world(sub: argparse._SubParsersAction) -> None:
 
 
 def _hub(sub: argparse._SubParsersAction) -> None:
-    from comms.bus.node import add_connection_flags
+    from comms.bus.session import add_connection_flags
 
     h = sub.add_parser("hub", help="one hub process: plans for its own drones from what it hears",
                        description="One hub: keeps its information set from what the router lets it hear and "
@@ -144,7 +149,7 @@ def _hub(sub: argparse._SubParsersAction) -> None:
 
 
 def _planner(sub: argparse._SubParsersAction) -> None:
-    from comms.bus.node import add_connection_flags
+    from comms.bus.session import add_connection_flags
 
     pl = sub.add_parser("planner", help="the fleet planner of a global-view policy (scoba)",
                         description="The one centralised role: hears every hub's sensed packages and idle "
@@ -155,7 +160,7 @@ def _planner(sub: argparse._SubParsersAction) -> None:
 
 
 def _record(sub: argparse._SubParsersAction) -> None:
-    from comms.bus.node import add_connection_flags
+    from comms.bus.session import add_connection_flags
 
     rec = sub.add_parser("record", help="record every message of a run to MCAP",
                          description="Subscribe to mrta/<run>/** and write every message to one MCAP file.")

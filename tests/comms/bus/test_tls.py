@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from comms.bus.acl import Credentials
 from comms.bus import tls
+from comms.bus.acl import Credentials
 from comms.bus.private import private_write
-from comms.bus.node import add_connection_flags, checked, session_config
+from comms.bus.session import add_connection_flags, checked, session_config
 from world.config import ConfigError
 
 

@@ -188,24 +188,42 @@ def test_the_command_table_names_every_command_and_its_group():
         assert list(sub.choices) == [name], group
 
 
-@pytest.mark.parametrize("role,absent", [
-    ("router", ["agents.registry", "scipy.stats", "scipy.optimize", "matplotlib", "mcap", "foxglove"]),
-    ("hub", ["scipy.stats", "matplotlib", "mcap", "foxglove", "comms.bus.deploy"]),
-    ("world", ["scipy.stats", "matplotlib", "mcap", "foxglove", "comms.bus.deploy"]),
-    ("record", ["agents.registry", "scipy.stats", "matplotlib", "foxglove"]),
+# (a hub and the world still import scipy.optimize: the policy registry imports every policy, Hungarian's too)
+HEAVY = ["scipy.stats", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+         "mcap"]
+
+
+def _imported(*args: str, until: str | None = None) -> set[str]:
+    """The modules a command's process imported (python -X importtime), until it printed ``until``
+    (then it is stopped) or ended."""
+    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        if until is not None:
+            assert proc.stdout.readline().startswith(until)
+            proc.terminate()
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    return {line.split("|")[-1].strip() for line in err.splitlines() if line.startswith("import time:")}
+
+
+@pytest.mark.parametrize("role,args,absent", [
+    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "networkx", "pydantic", "scipy", *HEAVY]),
+    ("hub", ["--hub", "1"], HEAVY),
+    ("world", [], HEAVY),
+    ("record", ["--out", "never.mcap"], ["agents", *HEAVY[:-1]]),
 ])
-def test_a_role_imports_only_what_it_uses(role, absent):
-    """A role process builds only its own parser: the other commands' modules stay unimported."""
-    probe = (f"import sys; from comms.bus import {'hub_node, world_node' if role in ('hub', 'world') else 'node'}; "
-             f"from comms import cli; cli.parser({role!r}); "
-             "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "
-             "('agents', 'scipy', 'matplotlib', 'mcap', 'foxglove', 'comms'))))")
-    if role == "record":
-        probe = probe.replace("from comms.bus import node", "from comms.recording import recorder")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    loaded = set(out.stdout.split())
-    assert not [m for m in absent if m in loaded or any(x.startswith(m + ".") for x in loaded)], loaded
+def test_a_role_imports_only_what_it_uses(tmp_path, role, args, absent):
+    """A role's process builds only its own parser and imports what the role uses: the router not even
+    the model (what fails to connect, a closed port on loopback, has imported all it would use)."""
+    if role == "router":
+        loaded = _imported(role, *args, until="router: listening on")
+    else:
+        loaded = _imported(role, *args, "--run", "r", "--connect", "tcp/127.0.0.1:1")
+    assert {"router": "comms.bus.router", "hub": "comms.bus.hub_node", "world": "comms.bus.world_node",
+            "record": "comms.recording.recorder"}[role] in loaded
+    assert not [m for m in loaded if any(m == a or m.startswith(a + ".") for a in absent)]
 
 
 def test_run_reports_the_worlds_ticks_per_second(tmp_path):
