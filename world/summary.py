@@ -100,5 +100,6 @@ def batch_output(config: SimulationConfig, results: list[EpisodeResult], wall: f
     out["ibr_rounds_max"] = rounds_max if iterative else None
     out["poa_bound"] = poa_bound(out["gamma"]) if config.poa else None
     out["wall_time_per_trial_s"] = sum(r.wall_time for r in results) / len(results)
+    out["ticks_per_s"] = config.horizon / out["wall_time_per_trial_s"]  # the world's loop (the processes' start not in)
     out["wall_time_s"] = wall
     return out

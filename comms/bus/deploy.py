@@ -2,12 +2,12 @@
 
 It makes a run id and a folder ``logs/<run>/`` (credentials readable by the owner only, the router's
 configuration with the ACL derived from the graph, each role's log), then starts the router and, all
-at once, the recorder, one process per hub (and, for a global-view policy, the fleet planner) and the
-world, each with its own credentials; the recorder writes ``logs/<run>.mcap``. It learns what they do
+at once, the recorder, one process per hub (and, for a global-view policy, the fleet planner), and the
+world once the recorder is up, each with its own credentials; the recorder writes ``logs/<run>.mcap``. It learns what they do
 on the bus itself, as the watcher role (``comms.bus.live``): each router's port from the router's
 admin space (asked over the router's local Unix socket), each role's start from its liveliness token,
-the world's progress from its commits and the results from the results it publishes; children's
-output only goes to their logs.
+the world's progress from its commits and the results from the results it publishes; it reads no
+child's output (their diagnostics go to their logs).
 Every process is stopped at the end, on failure and on Ctrl-C (children run in their own session,
 so the terminal's Ctrl-C reaches only this process, which then stops them in order: the recorder
 last before the router, so that it can finish its file).
@@ -133,14 +133,15 @@ class Deployment:
 
     def spawn(self, role: str, args: list[str], name: str | None = None) -> Process:
         """Start ``python -m comms.cli ARGS`` where ``role`` runs, as process ``name`` (default: the
-        role), its output to ``<name>.log``."""
+        role), its diagnostics (stderr) to ``<name>.log``; what it prints on stdout is for whoever runs
+        a role by hand, and on the bus here."""
         name = name or role
         self.commands.setdefault(name, args)
         log = self.folder / f"{name}.log"
         with open(log, "ab") as out:  # the child holds its own copy of the descriptor
             popen = subprocess.Popen(
                 [*self.hosts.prefix.get(role, []), sys.executable, "-m", "comms.cli", *args],
-                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                stdout=subprocess.DEVNULL, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True,
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         proc = self.processes[name] = Process(name, popen, log)
@@ -219,7 +220,8 @@ class Deployment:
             self.watcher.serve_map(self.live_port)
         router_conf = self.folder / "router.json5"
 
-        # every role at once: the world waits (on the bus) for the others before its first tick
+        # every role at once (the world waits on the bus for the others before its first tick), the
+        # world once the recorder is up: a run stopped at any time after that leaves a finished recording
         self.spawn(acl.RECORDER, ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
                                   "--router-config", str(router_conf)])
         for h in sorted(self.faults.proxied_hubs()) if self.faults else ():
@@ -235,6 +237,7 @@ class Deployment:
             self.spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)])
         if self.faults:
             self.injector = FaultInjector(self, self.faults)  # its spares start with the roles
+        self.wait_alive({acl.RECORDER: (1, self.processes[acl.RECORDER])})
         wait_for = [acl.RECORDER, acl.WATCHER] + ([acl.PLANNER] if self.planner else [])
         world_args = ["world", *self._connection(acl.WORLD), "--sim-config", str(settings),
                       "--wait-for", ",".join(wait_for), "--round-timeout", str(self.round_timeout),

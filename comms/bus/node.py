@@ -23,7 +23,7 @@ from comms.bus.session import open_session
 from comms.bus.wire import Keys, Rejected, Wire, decode, schema_name
 
 LOG_REJECTIONS = 20  # rejections logged in full per process; the rest only counted
-LINGER = 0.3  # seconds a session stays open after its last put
+LINGER = 0.3  # seconds a session stays open after its last put (none if that was longer ago)
 
 
 class Node:
@@ -41,6 +41,7 @@ class Node:
         self._token: zenoh.LivelinessToken | None = None
         self.rejected: Counter[str] = Counter()
         self._lock = threading.Lock()
+        self._last_put = -LINGER  # monotonic time of the last put
         if spare is not None:
             self._wait_release(spare, stop or threading.Event())
 
@@ -60,6 +61,7 @@ class Node:
         self.session.put(key, msg.model_dump_json(),
                          encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(schema_name(msg)),
                          congestion_control=zenoh.CongestionControl.BLOCK)
+        self._last_put = time.monotonic()
 
     def subscribe(self, key: str, handler: Callable[[str, Wire], None]) -> None:
         """Validated messages on ``key`` to ``handler(key, msg)`` (on the subscriber's thread): each of
@@ -102,7 +104,7 @@ class Node:
     def close(self) -> None:
         # Closing a session drops what still sits in its transmission queue (seen with a burst of
         # large messages just before close): give the last puts time to leave.
-        time.sleep(LINGER)
+        time.sleep(max(0.0, self._last_put + LINGER - time.monotonic()))
         if self.rejected:
             print(f"{self.role}: rejected {sum(self.rejected.values())} message(s): {dict(self.rejected)}",
                   file=sys.stderr, flush=True)

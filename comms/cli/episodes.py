@@ -100,8 +100,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = batch_output(config, results, time.perf_counter() - started, iterative=spec(config.policy).iterative)
     out["run"] = deployment.run
     out["mcap"] = str(deployment.mcap)
-    # the world's loop alone (its wall time per trial), without the processes' start and stop
-    out["ticks_per_s"] = config.horizon * len(results) / sum(r.wall_time for r in results)
     if faults is not None:
         out["segments"] = [str(p) for p in deployment.segments]
     if args.per_package:
