@@ -64,11 +64,11 @@ class FaultInjector:
         d = self.d
         assert d.watcher is not None
         role, n = self._spares.pop(id(f))
-        spare = d.processes.pop(self._name(role, n))
+        spare = d.processes[self._name(role, n)]
         d.wait_alive({acl.spare_token(role, n): (1, spare)})
         before = d.watcher.appeared(role)
         spare.popen.send_signal(signal.SIGUSR1)
-        d.processes[role] = spare
+        d.processes[role] = d.processes.pop(spare.role)  # in the deployment's processes at every moment
         d.wait_alive({role: (before + 1, spare)})
 
     def after_tick(self, tick: int) -> None:
