@@ -426,7 +426,8 @@ class Keys:
         self.status_any_period = f"{p}/hub/*/*/status"  # every hub's status key of every period
         self.proposal_any_period = f"{p}/hub/*/*/proposal"
         self.planner_all = f"{p}/planner/**"
-        self.alive_all = f"{p}/alive/*"
+        self.alive_all = f"{p}/alive/*"  # the roles' tokens
+        self.alive_any = f"{p}/alive/**"  # and the spares' (alive/<role>/spare/<n>)
 
     def tick(self, hub: int) -> str:
         return f"{self.prefix}/world/tick/{hub}"
@@ -480,6 +481,13 @@ class Keys:
         if parsed is None or parsed.run != self.run or len(parsed.path) != 2 or parsed.path[0] != "alive":
             return None
         return parsed.path[1]
+
+    def alive_name(self, token: str) -> str | None:
+        """The name under ``P/alive/`` of a liveliness token of this run: a role, or a role's spare."""
+        parsed = self.parse(token)
+        if parsed is None or parsed.run != self.run or len(parsed.path) < 2 or parsed.path[0] != "alive":
+            return None
+        return "/".join(parsed.path[1:])
 
     def misplaced(self, key: str, msg: Wire) -> str | None:
         """Why ``msg`` may not travel on ``key`` (None: it may): a key of another run, a kind the key does

@@ -110,6 +110,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(out))
     else:
         results_table(out)
+        print(f"  {'world loop':<24}{out['ticks_per_s']:.0f} ticks/s")
         print(f"  {'recording':<24}{out['mcap']}")
     for h, why in faulty.items():
         print(f"mrta run: hub {h} was taken out of the run: {why}", file=sys.stderr)
@@ -159,12 +160,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for k, d in pairs.items():
         print(f"    {k:<20}{d['mean']:+.4f}  95% CI [{d['ci95_low']:+.4f}, {d['ci95_high']:+.4f}]")
     return 0
-
-
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _simulate(sub)
-    _run(sub)
-    _compare(sub)
 
 
 def _simulate(sub: argparse._SubParsersAction) -> None:
@@ -222,3 +217,6 @@ def _compare(sub: argparse._SubParsersAction) -> None:
     add_cluster_flag(c)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_compare)
+
+
+COMMANDS = {"simulate": _simulate, "run": _run, "compare": _compare}

@@ -97,13 +97,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _graph(sub)
-    _bench(sub)
-    _sweep(sub)
-    _report(sub)
-
-
 def _graph(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser("graph", help="print a communication graph's edges and gamma",
                        description="Print which hubs each hub observes, and the information group number gamma.")
@@ -168,3 +161,6 @@ def _report(sub: argparse._SubParsersAction) -> None:
                      "clairvoyant = true: deliveries as a fraction of the clairvoyant optimum, mean and 95%% interval "
                      "over the trials)")
     rpt.set_defaults(func=cmd_report)
+
+
+COMMANDS = {"graph": _graph, "bench": _bench, "sweep": _sweep, "report": _report}

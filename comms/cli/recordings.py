@@ -85,7 +85,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     import zenoh
 
     from comms.bus.acl import client_config
-    from comms.bus.node import LINGER, layered_config, open_session, role_credentials, stop_on_signals
+    from comms.bus.node import LINGER
+    from comms.bus.session import (
+        layered_config,
+        open_session,
+        role_credentials,
+        stop_on_signals,
+    )
     from comms.recording.replay import replay
 
     rec = _recording(args.mcap)
@@ -112,13 +118,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     for path in (draw_map(rec, out, args.trial), draw_timeline(rec, out, args.trial)):
         print(path)
     return 0
-
-
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _analyze(sub)
-    _audit(sub)
-    _replay(sub)
-    _plot(sub)
 
 
 def _analyze(sub: argparse._SubParsersAction) -> None:
@@ -161,3 +160,6 @@ def _plot(sub: argparse._SubParsersAction) -> None:
     pt.add_argument("--out", default=".", help="folder for the PNG files (default: here)")
     pt.add_argument("--trial", type=int, default=0)
     pt.set_defaults(func=cmd_plot)
+
+
+COMMANDS = {"analyze": _analyze, "audit": _audit, "replay": _replay, "plot": _plot}

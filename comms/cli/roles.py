@@ -6,16 +6,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agents.registry import spec
-from comms.bus.node import add_connection_flags, layered_config, session_config, stop_on_signals
 from comms.cli import add_episode_flags, config_from
-from world.config import ConfigError
 
 
 def cmd_router(args: argparse.Namespace) -> int:
     from comms.bus import router
     from comms.bus.acl import SCOUTING_OFF
-    from comms.bus.node import checked, tls_files
+    from comms.bus.session import (
+        checked,
+        layered_config,
+        refused,
+        stop_on_signals,
+        tls_files,
+    )
     from comms.bus.tls import router_tls
 
     overrides: dict = {"mode": "router", "scouting": SCOUTING_OFF, "adminspace": {"enabled": True}}
@@ -26,51 +29,58 @@ def cmd_router(args: argparse.Namespace) -> int:
         overrides["transport"] = {"link": {"tls": router_tls(files)}}
     if args.users:
         if not Path(args.users).is_file():
-            raise ConfigError(f"{args.users}: user table does not exist")
+            raise refused(f"{args.users}: user table does not exist")
         overrides.setdefault("transport", {})["auth"] = {"usrpwd": {"dictionary_file": args.users}}
     if args.zenoh_config and not Path(args.zenoh_config).is_file():
-        raise ConfigError(f"{args.zenoh_config}: router configuration does not exist")
+        raise refused(f"{args.zenoh_config}: router configuration does not exist")
     conf = checked(layered_config(args.zenoh_config, overrides), role=None, insecure=args.insecure)
     return router.main(conf, stop_on_signals())
 
 
 def cmd_world(args: argparse.Namespace) -> int:
     from comms.bus import world_node
+    from comms.bus.session import session_config, stop_on_signals
 
     config = config_from(args)
     wait_for = {r for r in args.wait_for.split(",") if r}
     return world_node.main(session_config(args), args.run, config, stop_on_signals(), wait_for=wait_for,
                            start_timeout=args.start_timeout, round_timeout=args.round_timeout,
-                           realtime=args.realtime, viz=not args.no_viz)
+                           realtime=args.realtime, viz=not args.no_viz, spare=args.wait_release)
 
 
 def cmd_hub(args: argparse.Namespace) -> int:
     from comms.bus import hub_node
+    from comms.bus.session import session_config, stop_on_signals
+    from world.config import ConfigError
 
     config = config_from(args)
     if not 1 <= args.hub <= config.depots:
         raise ConfigError(f"hub {args.hub} does not exist (hubs are 1..{config.depots})")
-    return hub_node.main(session_config(args), args.run, config, args.hub, stop_on_signals())
+    return hub_node.main(session_config(args), args.run, config, args.hub, stop_on_signals(), args.wait_release)
 
 
 def cmd_planner(args: argparse.Namespace) -> int:
     from comms.bus import planner_node
+    from comms.bus.session import session_config, stop_on_signals
 
-    return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals())
+    return planner_node.main(session_config(args), args.run, config_from(args), stop_on_signals(), args.wait_release)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    from comms.bus.session import session_config, stop_on_signals
     from comms.recording import recorder
 
     segment = ({"index": str(args.segment), "previous": args.previous or "", "gap": args.gap or ""}
                if args.segment else None)
     return recorder.main(session_config(args), args.run, Path(args.out), stop_on_signals(),
-                         Path(args.router_config) if args.router_config else None, segment)
+                         Path(args.router_config) if args.router_config else None, segment, args.wait_release)
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
+    from agents.registry import spec
     from comms.bus import acl
     from comms.bus.wire import Keys
+    from world.config import ConfigError
 
     config = config_from(args)
     g = config.comm_schedule()
@@ -93,15 +103,6 @@ def cmd_acl(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction) -> None:
-    _router(sub)
-    _world(sub)
-    _hub(sub)
-    _planner(sub)
-    _record(sub)
-    _acl(sub)
-
-
 def _router(sub: argparse._SubParsersAction) -> None:
     ro = sub.add_parser("router", help="a Zenoh router (a role of 'mrta run', alone)",
                         description="A Zenoh router in this Python process; prints the locators it listens on.")
@@ -111,13 +112,15 @@ def _router(sub: argparse._SubParsersAction) -> None:
                     help="router configuration (JSON5), e.g. the output of 'mrta acl'")
     ro.add_argument("--run", default="", help="(unused by the router; accepted for symmetry)")
     ro.add_argument("--users", metavar="FILE", help="the user table ('user:password' lines), if not the configuration's")
-    from comms.bus.node import add_tls_flags
+    from comms.bus.session import add_tls_flags
 
     add_tls_flags(ro.add_argument_group("TLS (the router's certificate and key; clients' certificates are required)"))
     ro.set_defaults(func=cmd_router)
 
 
 def _world(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.session import add_connection_flags
+
     w = sub.add_parser("world", help="the world process: clock, physics, package arrivals, claims",
                        description="The world: publishes each hub's packages and its drones' outcomes, waits "
                        "for the hubs' proposals in lockstep, dispatches, resolves claims; prints one JSON "
@@ -134,6 +137,8 @@ def _world(sub: argparse._SubParsersAction) -> None:
 
 
 def _hub(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.session import add_connection_flags
+
     h = sub.add_parser("hub", help="one hub process: plans for its own drones from what it hears",
                        description="One hub: keeps its information set from what the router lets it hear and "
                        "plans for its idle drones with the configured policy.")
@@ -144,6 +149,8 @@ def _hub(sub: argparse._SubParsersAction) -> None:
 
 
 def _planner(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.session import add_connection_flags
+
     pl = sub.add_parser("planner", help="the fleet planner of a global-view policy (scoba)",
                         description="The one centralised role: hears every hub's sensed packages and idle "
                         "drones and answers each hub with its drones' dispatches (complete graph only).")
@@ -153,6 +160,8 @@ def _planner(sub: argparse._SubParsersAction) -> None:
 
 
 def _record(sub: argparse._SubParsersAction) -> None:
+    from comms.bus.session import add_connection_flags
+
     rec = sub.add_parser("record", help="record every message of a run to MCAP",
                          description="Subscribe to mrta/<run>/** and write every message to one MCAP file.")
     add_connection_flags(rec)
@@ -181,3 +190,6 @@ def _acl(sub: argparse._SubParsersAction) -> None:
                    help="with --tls: a host name or address clients reach the router by, in its certificate "
                    "(repeatable; default localhost and 127.0.0.1)")
     a.set_defaults(func=cmd_acl)
+
+
+COMMANDS = {"router": _router, "world": _world, "hub": _hub, "planner": _planner, "record": _record, "acl": _acl}

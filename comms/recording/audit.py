@@ -134,7 +134,8 @@ class RecordedDecisions:
         commit = self._commit[1]
         last = r == commit.rounds
         absent = frozenset(commit.absent) if last else self._absent
-        # a hub's planning time is its own word, which the world bounds by what it measured: not replayed
+        # decisions only: a recorded planning time is a hub's claim (the world bounded it by what it
+        # measured; a forged one could even overflow the step's sum)
         heard = {h: p.core()._replace(planning_s=0.0) for h in self._hubs
                  if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches

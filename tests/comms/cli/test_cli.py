@@ -1,3 +1,4 @@
+import argparse
 import json
 import subprocess
 import sys
@@ -173,3 +174,64 @@ def test_flags_keep_their_types_and_meaning():
     assert cli.config_from(p.parse_args(["simulate"])).undirected is False
     hub = p.parse_args(["hub", "--hub", "1", "--run", "r", "--sim-config", "c.toml"])
     assert hub.config == "c.toml"
+
+
+def test_the_command_table_names_every_command_and_its_group():
+    from comms import cli
+
+    full = cli.parser()
+    choices = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert set(choices) == set(cli.COMMANDS)
+    for name, group in cli.COMMANDS.items():
+        alone = cli.parser(name)
+        sub = next(a for a in alone._actions if isinstance(a, argparse._SubParsersAction))
+        assert list(sub.choices) == [name], group
+
+
+# (a hub and the world still import scipy.optimize: the policy registry imports every policy, Hungarian's too)
+HEAVY = ["scipy.stats", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+         "mcap"]
+
+
+def _imported(*args: str, until: str | None = None) -> set[str]:
+    """The modules a command's process imported (python -X importtime), until it printed ``until``
+    (then it is stopped) or ended."""
+    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        if until is not None:
+            assert proc.stdout.readline().startswith(until)
+            proc.terminate()
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    return {line.split("|")[-1].strip() for line in err.splitlines() if line.startswith("import time:")}
+
+
+@pytest.mark.parametrize("role,args,absent", [
+    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "networkx", "pydantic", "scipy", *HEAVY]),
+    ("hub", ["--hub", "1"], HEAVY),
+    ("world", [], HEAVY),
+    ("record", ["--out", "never.mcap"], ["agents", *HEAVY[:-1]]),
+])
+def test_a_role_imports_only_what_it_uses(tmp_path, role, args, absent):
+    """A role's process builds only its own parser and imports what the role uses: the router not even
+    the model (what fails to connect, a closed port on loopback, has imported all it would use)."""
+    if role == "router":
+        loaded = _imported(role, *args, until="router: listening on")
+    else:
+        loaded = _imported(role, *args, "--run", "r", "--connect", "tcp/127.0.0.1:1")
+    assert {"router": "comms.bus.router", "hub": "comms.bus.hub_node", "world": "comms.bus.world_node",
+            "record": "comms.recording.recorder"}[role] in loaded
+    assert not [m for m in loaded if any(m == a or m.startswith(a + ".") for a in absent)]
+
+
+def test_run_reports_the_worlds_ticks_per_second(tmp_path):
+    out = mrta("run", "--horizon", "20", "--arrivals-until", "10", "--trials", "1", "--json", "--logs", str(tmp_path),
+               timeout=180)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["ticks_per_s"] == pytest.approx(20 / data["wall_time_per_trial_s"])
+    human = mrta("run", "--horizon", "20", "--arrivals-until", "10", "--trials", "1", "--logs", str(tmp_path),
+                 timeout=180)
+    assert human.returncode == 0 and "ticks/s" in human.stdout
