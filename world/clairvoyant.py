@@ -81,8 +81,8 @@ def trips(world: World, horizon: int, *, sensing: bool = True) -> list[Trip]:
             if not math.isfinite(go) or max(k.start, k.reveal + go) > horizon:
                 continue
 
-            def delivers(s: int) -> bool:
-                return s + go <= k.deadline and max(s + go, k.start) <= horizon
+            def delivers(s: int, go: float = go, deadline: float = k.deadline, start: float = k.start) -> bool:
+                return s + go <= deadline and max(s + go, start) <= horizon
 
             last = min(horizon - 1, math.floor(min(k.deadline, horizon) - go))
             while last >= k.reveal and not delivers(last):
@@ -120,23 +120,23 @@ def model(candidates: list[Trip]) -> tuple[cp_model.CpModel, list[tuple[Trip, cp
     per_drone: dict[int, list] = {}
     per_task: dict[int, list] = {}
     for c in candidates:
-        x = m.NewBoolVar(f"x_{c.drone}_{c.task}")
-        s = m.NewIntVarFromDomain(cp_model.Domain.FromValues(c.departures), f"s_{c.drone}_{c.task}")
-        e = m.NewIntVar(min(c.ends), max(c.ends), f"e_{c.drone}_{c.task}")
+        x = m.new_bool_var(f"x_{c.drone}_{c.task}")
+        s = m.new_int_var_from_domain(cp_model.Domain.from_values(c.departures), f"s_{c.drone}_{c.task}")
+        e = m.new_int_var(min(c.ends), max(c.ends), f"e_{c.drone}_{c.task}")
         if c.closed_form:
-            m.AddMaxEquality(e, [s + c.go_back, c.wait_end])
+            m.add_max_equality(e, [s + c.go_back, c.wait_end])
         else:
-            m.AddElement(s - c.first, list(c.ends), e)
+            m.add_element(s - c.first, list(c.ends), e)
         sizes = [end - s_ for s_, end in enumerate(c.ends, c.first)]
-        size = m.NewIntVar(min(sizes), max(sizes), f"d_{c.drone}_{c.task}")
-        per_drone.setdefault(c.drone, []).append(m.NewOptionalIntervalVar(s, size, e, x, f"i_{c.drone}_{c.task}"))
+        size = m.new_int_var(min(sizes), max(sizes), f"d_{c.drone}_{c.task}")
+        per_drone.setdefault(c.drone, []).append(m.new_optional_interval_var(s, size, e, x, f"i_{c.drone}_{c.task}"))
         per_task.setdefault(c.task, []).append(x)
         chosen.append((c, x, s))
     for trips_of in per_drone.values():
-        m.AddNoOverlap(trips_of)
+        m.add_no_overlap(trips_of)
     for xs in per_task.values():
-        m.AddAtMostOne(xs)
-    m.Maximize(sum(x for _, x, _ in chosen))
+        m.add_at_most_one(xs)
+    m.maximize(sum(x for _, x, _ in chosen))
     return m, chosen
 
 
@@ -152,7 +152,7 @@ def solve(world: World, horizon: int, *, time_limit_s: float = 10.0, sensing: bo
     solver.parameters.max_time_in_seconds = time_limit_s
     solver.parameters.num_workers = workers
     solver.parameters.random_seed = seed
-    status = solver.Solve(m)
+    status = solver.solve(m)
     elapsed = time.perf_counter() - started
     # each package is delivered at most once: a bound whatever the solver reached before its time limit
     # (a search stopped before presolve reports an objective bound of 0, which bounds nothing)
@@ -160,10 +160,10 @@ def solve(world: World, horizon: int, *, time_limit_s: float = 10.0, sensing: bo
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         # no plan within the time limit (the empty plan is feasible, so this is only a timeout)
         return Clairvoyant(0, reachable, False, elapsed, (), len(candidates))
-    plan = tuple(sorted((solver.Value(s), c.drone, c.task) for c, x, s in chosen if solver.Value(x)))
+    plan = tuple(sorted((solver.value(s), c.drone, c.task) for c, x, s in chosen if solver.value(x)))
     delivered = len(plan)
     bound = delivered if status == cp_model.OPTIMAL else min(reachable, max(delivered, math.floor(
-        solver.BestObjectiveBound() + 1e-6)))
+        solver.best_objective_bound + 1e-6)))
     return Clairvoyant(delivered, bound, status == cp_model.OPTIMAL, elapsed, plan, len(candidates))
 
 

@@ -59,7 +59,7 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         planning = 0.0
         proposals: dict[int, Proposal] = {}
 
-        def round_(r: int) -> bool:
+        def round_(r: int, t: int = t) -> bool:  # called in this tick only
             nonlocal planning, proposals
             if r > 1:
                 transport.next_round(t, r)

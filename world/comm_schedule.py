@@ -145,7 +145,8 @@ def build(base: nx.DiGraph, entries: tuple[ScheduleEntry, ...], *, horizon: int,
             for a, b in edges:
                 for h in (a, b):
                     if not 1 <= h <= n_hubs:
-                        raise ScheduleError(f"{where}: {verb} [{a}, {b}]: hub {h} does not exist (hubs are 1..{n_hubs})")
+                        raise ScheduleError(f"{where}: {verb} [{a}, {b}]: hub {h} does not exist"
+                                            f" (hubs are 1..{n_hubs})")
                 if a == b:
                     raise ScheduleError(f"{where}: {verb} [{a}, {b}] is a self-loop (every hub observes itself)")
                 if verb == "remove":

@@ -9,7 +9,6 @@ policies and adds each policy's parameter table (``[scoba]``), typed by the poli
 from __future__ import annotations
 
 import functools
-import json
 import math
 from typing import Any, Literal
 
@@ -64,7 +63,8 @@ class SimulationConfig(BaseModel):
     schedule: tuple[ScheduleEntry, ...] = Field(
         (), description="changes of the communication graph during an episode ([[schedule]]: at, graph, add, "
         "remove, every; world/comm_schedule.py)")
-    poa: bool = Field(False, description="record each step's dispatched welfare W and its optimum W* (world/optimum.py)")
+    poa: bool = Field(False, description="record each step's dispatched welfare W and its optimum W* "
+                      "(world/optimum.py)")
     reference: ReferenceCompat = Field(ReferenceCompat(), description="the reference code's behaviours, each a "
                                        "switch, all off (a [reference] table; world/reference.py)")
     seed: int = Field(0, ge=0, lt=2**63, description="base seed")

@@ -81,8 +81,8 @@ def _data_text(name: str) -> str:
 
 @functools.cache
 def _tables() -> tuple[np.ndarray, np.ndarray, dict, dict]:
-    points = np.loadtxt(resources.files("world").joinpath("data", "halton_points.csv"), delimiter=",", skiprows=1)
-    seconds = np.loadtxt(resources.files("world").joinpath("data", "travel_time_seconds.csv"), delimiter=",")
+    points = np.loadtxt(_data_text("halton_points.csv").splitlines(), delimiter=",", skiprows=1)
+    seconds = np.loadtxt(_data_text("travel_time_seconds.csv").splitlines(), delimiter=",")
     depots = tomllib.loads(_data_text("depots.toml"))["depots"]
     boxes = tomllib.loads(_data_text("boxes.toml"))["boxes"]
     return points[:, 1:3].copy(), seconds, depots, boxes
@@ -90,8 +90,7 @@ def _tables() -> tuple[np.ndarray, np.ndarray, dict, dict]:
 
 @functools.cache
 def _paper_code_points() -> np.ndarray:
-    return np.loadtxt(resources.files("world").joinpath("data", "halton_points_paper_code_order.csv"),
-                      delimiter=",", skiprows=1)
+    return np.loadtxt(_data_text("halton_points_paper_code_order.csv").splitlines(), delimiter=",", skiprows=1)
 
 
 class CityMap:
@@ -213,5 +212,6 @@ class Scenario:
                 rows.clear()
             mu, in_range = self.mean_travel([m[0] for m in missing], [m[1] for m in missing], [m[2] for m in missing])
             inv = inverse_half_width(mu, spread)
-            rows.update(((loc, spread), row) for loc, row in zip(missing, zip(mu.tolist(), inv.tolist(), in_range.tolist())))
+            rows.update(((loc, spread), row)
+                        for loc, row in zip(missing, zip(mu.tolist(), inv.tolist(), in_range.tolist())))
         return [rows[loc, spread] for loc in locations]

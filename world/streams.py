@@ -12,6 +12,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 _MASK = (1 << 64) - 1
 
@@ -49,7 +50,7 @@ def counter_uniform_words(key: int, words: np.ndarray) -> np.ndarray:
     return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * (1.0 / (1 << 53))
 
 
-def counter_uniform_array(key: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def counter_uniform_array(key: int, a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """Vectorised ``counter_uniform(key, a, b)`` for integer arrays broadcast together."""
     with np.errstate(over="ignore"):
         z = np.full(np.broadcast(a, b).shape, np.uint64(key & _MASK), dtype=np.uint64)

@@ -33,8 +33,10 @@ def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
     features = []
     for h, (lat, lon) in enumerate(hubs, 1):
         features.append(_point(lat, lon, COLOURS["hub"], name=f"hub {h}"))
-        features.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [circle(lat, lon, radius_km)]},
-                         "properties": {"name": f"hub {h} sensing region", "style": {"color": COLOURS["hub"], "opacity": 0.2}}})
+        features.append({"type": "Feature",
+                         "geometry": {"type": "Polygon", "coordinates": [circle(lat, lon, radius_km)]},
+                         "properties": {"name": f"hub {h} sensing region",
+                                        "style": {"color": COLOURS["hub"], "opacity": 0.2}}})
     return {"type": "FeatureCollection", "features": features}
 
 

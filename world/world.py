@@ -110,7 +110,8 @@ class World:
         self._whole_minutes = whole_minutes
         lat = np.array([k.lat for k in tasks])
         lon = np.array([k.lon for k in tasks])
-        mu, visible = scenario.mean_travel(lat, lon, [k.cell for k in tasks]) if tasks else (np.zeros((0, scenario.n_hubs)),) * 2
+        mu, visible = (scenario.mean_travel(lat, lon, [k.cell for k in tasks])
+                       if tasks else (np.zeros((0, scenario.n_hubs)),) * 2)
         self._mu = mu.tolist()
         self.visible = visible.astype(bool)
         self._visible = self.visible.tolist()
