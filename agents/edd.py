@@ -34,9 +34,9 @@ class EDD:
             x = np.full(n, IDLE, dtype=np.int64)
             compiled(kernels.flat(view.p), kernels.flat(view.deadlines), ~view.claimed, x)
             return x
-        x = [IDLE] * n
-        kernels.edd_respond(view.p.ravel().tolist(), view.deadlines.tolist(), (~view.claimed).tolist(), x)
-        return np.array(x, dtype=int)
+        choices = [IDLE] * n
+        kernels.edd_respond(view.p.ravel().tolist(), view.deadlines.tolist(), (~view.claimed).tolist(), choices)
+        return np.array(choices, dtype=int)
 
     def _with_reference_defects(self, view: HubView) -> np.ndarray:
         free = ~view.claimed

@@ -171,7 +171,8 @@ class Hub:
             cols = self._cols = self._book.columns(t)
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
-                cols.p  # it weighs peers' drones on every package: every hub's column, at once
+                # it weighs peers' drones on every package: every hub's column, at once (computed on access)
+                cols.p  # noqa: B018
             # shared, read-only arrays of this tick (per number of drones): a policy copies before it writes
             own = (cols.p_of(self.hub - 1)[None, :], cols.mu[None, :, self.hub - 1])
             self._rows = {1: own}
@@ -209,16 +210,17 @@ class Hub:
             order, place = self._schedule.positions(t, 1)
             later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
             peer_idle = self._peer_idle.get(t, {})
-            rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
-            if rows:
-                pending_drones = np.array([d for d, _ in rows])
-                hubs = np.array([h - 1 for _, h in rows])
+            peer_rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
+            if peer_rows:
+                pending_drones = np.array([d for d, _ in peer_rows])
+                hubs = np.array([h - 1 for _, h in peer_rows])
                 pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
         index = cols.index
         n = len(drones)
         rows = self._rows.get(n)
         if rows is None:
-            rows = self._rows[n] = tuple(np.broadcast_to(a, (n, k)) for a in self._rows[1])
+            p_one, travel_one = self._rows[1]
+            rows = self._rows[n] = (np.broadcast_to(p_one, (n, k)), np.broadcast_to(travel_one, (n, k)))
         p_rows, travel_rows = rows
         return HubView(
             t=t,

@@ -19,7 +19,6 @@ from world.scenario import Scenario
 from world.tasks import Task
 from world.travel import Spread, prepared_cdf, prepared_success
 
-
 _SCALAR_UP_TO = 24
 
 
@@ -123,10 +122,10 @@ class TaskBook:
         self.available(t)
         rows = self._rows
         if self._arrays is None:
-            ids = sorted(rows)
+            numbers = sorted(rows)
             h = self._scenario.n_hubs
-            chosen = [rows[k] for k in ids]
-            self._arrays = (np.array(ids, dtype=int), np.array([r[0] for r in chosen], dtype=float),
+            chosen = [rows[k] for k in numbers]
+            self._arrays = (np.array(numbers, dtype=int), np.array([r[0] for r in chosen], dtype=float),
                             np.array([r[1] for r in chosen], dtype=float),
                             np.array([r[2] for r in chosen], dtype=float).reshape(-1, h),
                             np.array([r[3] for r in chosen], dtype=float).reshape(-1, h),

@@ -13,6 +13,8 @@ Arguments are flat: ``p[i * m + k]`` is drone i's success probability on package
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 
@@ -67,11 +69,11 @@ def edd_respond(p, deadlines, free, x) -> None:
 
 
 class Kernel:
-    def __init__(self, python) -> None:
+    def __init__(self, python: Callable[..., None]) -> None:
         self.python = python
-        self._compiled = None
+        self._compiled: Callable[..., None] | Literal[False] | None = None  # False: numba is missing
 
-    def compiled(self):
+    def compiled(self) -> Callable[..., None] | None:
         """The numba-compiled kernel, or None when numba is not installed."""
         if self._compiled is None:
             try:
@@ -82,7 +84,7 @@ class Kernel:
                 self._compiled = numba.njit(cache=True)(self.python)
         return self._compiled or None
 
-    def pick(self, pairs: int):
+    def pick(self, pairs: int) -> Callable[..., None] | None:
         """The compiled kernel if this size is worth it (and it exists), else None (run ``python``)."""
         mode = MODE
         if mode == "auto" and pairs < COMPILE_FROM or mode == "python":

@@ -89,10 +89,15 @@ class HubView(NamedTuple):
 
 @runtime_checkable
 class Policy(Protocol):
-    name: str
-    max_rounds: int
-    plans_for_peers: bool
-    global_view: bool
+    # read-only, so that a frozen dataclass implements them
+    @property
+    def name(self) -> str: ...
+    @property
+    def max_rounds(self) -> int: ...
+    @property
+    def plans_for_peers(self) -> bool: ...
+    @property
+    def global_view(self) -> bool: ...
 
     def respond(self, view: HubView) -> np.ndarray:
         """The (n,) choices of the hub's idle drones: column indices into ``view.tasks`` or IDLE."""

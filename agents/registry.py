@@ -34,7 +34,6 @@ from agents.scoba import SCoBA, ScobaParams
 from world import graphs
 from world.config import ConfigError, SimulationConfig, load
 
-
 ENTRY_POINTS = "mrta.policies"
 
 
@@ -73,6 +72,9 @@ def register(spec: PolicySpec) -> PolicySpec:
     if spec.params is not None:
         _compose()
     return spec
+
+
+Config: type[SimulationConfig]
 
 
 def _compose() -> None:
@@ -145,7 +147,8 @@ def _outside(ref: str, obj: Any) -> PolicySpec:
     if why is not None:
         raise ConfigError(f"policy {ref}: does not implement the policy protocol: {why}")
     if found is None:
-        found = PolicySpec(policy, str(getattr(policy, "label", policy.name)), str(getattr(policy, "colour", "#7f7f7f")),
+        found = PolicySpec(policy, str(getattr(policy, "label", policy.name)),
+                           str(getattr(policy, "colour", "#7f7f7f")),
                            lambda c, _: obj(), ref=ref)
     return found
 
@@ -205,7 +208,7 @@ def check(config: SimulationConfig) -> SimulationConfig:
     return config
 
 
-def load_config(path: str | None = None, **overrides: Any) -> SimulationConfig:
+def load_config(path: str | None = None, /, **overrides: Any) -> SimulationConfig:
     """The one loader: a configuration file and non-None overrides, validated with every policy's
     parameter table, then checked against the registry."""
     return check(load(path, config_class=Config, **overrides))

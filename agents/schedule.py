@@ -59,7 +59,8 @@ class TurnSchedule:
             k = self._comm.period(t) if self._comm.scheduled else 0
             grouped = self._grouped[k].get(order)
             if grouped is None:
-                grouped = self._grouped[k][order] = (self._group(order, k), (order, {h: i for i, h in enumerate(order)}))
+                grouped = self._grouped[k][order] = (self._group(order, k),
+                                                     (order, {h: i for i, h in enumerate(order)}))
             cached = self._phases[(t, r)] = grouped[0]
             self._orders[(t, r)] = grouped[1]
         return cached
@@ -70,7 +71,8 @@ class TurnSchedule:
         if block is None:
             hubs = np.array(self._hubs)
             block = self._hub_draws[(t // _BLOCK, r)] = [
-                tuple(row) for row in hubs[np.argsort(self._block(t, r, _HUB_ORDER, self._hubs), axis=1, kind="stable")].tolist()]
+                tuple(row)
+                for row in hubs[np.argsort(self._block(t, r, _HUB_ORDER, self._hubs), axis=1, kind="stable")].tolist()]
         return block[t % _BLOCK]
 
     def _group(self, order: tuple[int, ...], period: int) -> tuple[tuple[int, ...], ...]:

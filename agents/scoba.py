@@ -289,7 +289,7 @@ class _Search:
     def run(self) -> tuple[list[tuple[tuple[int, float], ...]], int, bool]:
         """Each hub's drones' (column, value), the expansions, and whether it is conflict-free."""
         hubs = range(len(self._trees))
-        exclusions = tuple(frozenset() for _ in hubs)
+        exclusions: tuple[frozenset[int], ...] = tuple(frozenset() for _ in hubs)
         plans = tuple(self.hub_plan(h, exclusions[h]) for h in hubs)
         counter = 0
         heap = [(-sum(total for _, total in plans), counter, exclusions, plans)]
