@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import secrets
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,7 +101,7 @@ DECLARATIONS = ["declare_subscriber", "declare_liveliness_subscriber", "declare_
 
 
 def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: bool, tls: bool = False,
-                   peers: list[str] = ()) -> dict:
+                   peers: Sequence[str] = ()) -> dict:
     """The ACL of one router, for a graph or a graph schedule; ``tls``: subjects also matched on
     certificate common names; ``peers``: the other routers of a run with sites (see the module's docstring)."""
     rules: list[dict] = []
@@ -161,8 +162,8 @@ def _periods(comm: CommSchedule) -> list[int | None]:
 
 
 def router_config(graph: nx.DiGraph | CommSchedule, keys: Keys, dictionary_file: Path | str, *, planner: bool,
-                  listen: str | None = None, tls: TlsFiles | None = None, peers: list[str] = (),
-                  connect: list[str] = (), login: tuple[str, str] | None = None) -> dict:
+                  listen: str | None = None, tls: TlsFiles | None = None, peers: Sequence[str] = (),
+                  connect: Sequence[str] = (), login: tuple[str, str] | None = None) -> dict:
     """A complete Zenoh router configuration for one run. With ``tls`` it listens on ``tls/`` and
     requires clients' certificates; ``connect`` and ``login``: the other site's router it links to,
     and this router's username and password there."""

@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from agents.registry import spec
 from comms.bus import acl, wire
@@ -38,6 +39,9 @@ from comms.faults.injector import FaultInjector
 from comms.faults.plan import FaultPlan
 from comms.faults.proxy import FaultProxy
 from world.config import SimulationConfig
+
+if TYPE_CHECKING:
+    from comms.bus.live import LiveView
 
 STOP_TIMEOUT = 10.0
 
@@ -55,8 +59,11 @@ class Process:
     _reader: threading.Thread | None = None
 
     def follow(self, on_line=None) -> None:
+        stdout = self.popen.stdout
+        assert stdout is not None  # spawned with stdout=PIPE
+
         def read() -> None:
-            for line in self.popen.stdout:
+            for line in stdout:
                 line = line.rstrip("\n")
                 self.lines.append(line)
                 if on_line is not None:
@@ -196,7 +203,8 @@ class Deployment:
             self._spawn(acl.hub_role(h), ["hub", "--hub", str(h), *self._connection(acl.hub_role(h), via),
                                           "--sim-config", str(settings)]).follow()
         if self.planner:
-            self._spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)]).follow()
+            self._spawn(acl.PLANNER,
+                        ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)]).follow()
         recorder.wait_line("recorder: writing", self.start_timeout)
         wait_for = [acl.RECORDER] + ([acl.PLANNER] if self.planner else [])
         world_args = ["world", *self._connection(acl.WORLD), "--sim-config", str(settings),
@@ -234,13 +242,14 @@ class Deployment:
 
         world.follow(line)
         code = world.popen.wait()
-        world._reader.join(5.0)
+        if world._reader is not None:  # set by follow
+            world._reader.join(5.0)
         if code != 0 or len(out) != self.config.trials:
             raise DeployError(f"the world exited with status {code} after {len(out)} of {self.config.trials} "
                               f"trial(s) (see {world.log}): {world.tail()}")
         return out
 
-    live = None
+    live: LiveView | None = None
 
     def stop(self) -> None:
         """Stop every process: hubs, planner and world first, then the recorder, then the router."""

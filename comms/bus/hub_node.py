@@ -21,7 +21,6 @@ from comms.bus.acl import hub_role
 from comms.bus.node import Node
 from world.config import SimulationConfig
 
-
 EARLY_PER_KEY = 8
 """Messages held per key until the hub may read them (its trial started, its first report arrived);
 one that may be read then is at most a round-1 proposal or a status per peer, a start, a commit."""
@@ -50,16 +49,16 @@ class HubNode:
             return
         if isinstance(msg, wire.TickReportMsg) and (self.trial is None or trial > self.trial):
             self._start(trial)  # restarted during a trial: its reports say which
-        if self.trial is None or trial > self.trial or (
+        if self.trial is None or self.hub is None or trial > self.trial or (
                 self.hub.t < 0 and isinstance(msg, (wire.HubStatusMsg, wire.ProposalMsg)) and msg.t > 0):
-            self._hold(key, msg)  # a later trial's, or a peer ahead of this (restarted) hub's first report
+            self._hold(key, msg, trial)  # a later trial's, or a peer ahead of this (restarted) hub's first report
             return
         if trial == self.trial:
-            self._dispatch(key, msg)
+            self._dispatch(key, msg, self.hub, trial)
 
-    def _hold(self, key: str, msg: wire.Wire) -> None:
-        if self.trial is not None and msg.trial > self.trial + 1:
-            self.node.reject(key, f"early: trial {msg.trial} during trial {self.trial}")
+    def _hold(self, key: str, msg: wire.Wire, trial: int) -> None:
+        if self.trial is not None and trial > self.trial + 1:
+            self.node.reject(key, f"early: trial {trial} during trial {self.trial}")
             return
         held = self._early.setdefault(key, [])
         if len(held) >= EARLY_PER_KEY:
@@ -84,14 +83,13 @@ class HubNode:
         self._last = None
         self._release()
 
-    def _dispatch(self, key: str, msg: wire.Wire) -> None:
-        hub = self.hub
+    def _dispatch(self, key: str, msg: wire.Wire, hub: Hub, trial: int) -> None:
         keys = self.node.keys
         if isinstance(msg, wire.TickReportMsg) and not isinstance(msg, wire.Sensed):
             if msg.previous is not None and hub.committed < msg.previous.t:
                 hub.on_commit(msg.previous.core())
             if msg.t == hub.t:  # sent again: something was lost on the way, answer again
-                self._repeat()
+                self._repeat(hub)
                 return
             if msg.t < hub.t:
                 return
@@ -101,15 +99,16 @@ class HubNode:
             self.round = 1
             if status is not None:
                 self.node.publish(keys.status_in(self.hub_id, self._period(status.t)), wire.HubStatusMsg(
-                    trial=self.trial, t=status.t, hub=status.hub, idle=status.idle))
+                    trial=trial, t=status.t, hub=status.hub, idle=status.idle))
             if self.global_view:
-                self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(self.trial, report))
+                self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(trial, report))
             if first and self._early:
                 self._release()
         elif isinstance(msg, (wire.HubStatusMsg, wire.ProposalMsg)):
             if msg.t < hub.t:
                 return  # a past tick's: read by nobody any more
-            why = self._wrong_period(key, msg) or (hub.on_status if isinstance(msg, wire.HubStatusMsg) else hub.on_proposal)(msg.core())
+            why = self._wrong_period(key, msg) or (
+                hub.on_status(msg.core()) if isinstance(msg, wire.HubStatusMsg) else hub.on_proposal(msg.core()))
             if why is not None:
                 self.node.reject(key, why)
                 return
@@ -118,7 +117,7 @@ class HubNode:
                 return
             hub.excuse(msg.t, msg.absent)
             if msg.round <= hub.last_round:
-                self._repeat()
+                self._repeat(hub)
                 return
             self.round = max(self.round, msg.round)
         elif isinstance(msg, wire.CommitMsg):
@@ -128,15 +127,15 @@ class HubNode:
         elif isinstance(msg, wire.PlanMsg):
             if msg.t == hub.t:
                 p = hub.adopt(msg.t, msg.choices)
-                self._publish(wire.ProposalMsg.of(self.trial, p._replace(planning_s=msg.planning_s)))
+                self._publish(wire.ProposalMsg.of(trial, p._replace(planning_s=msg.planning_s)))
             return
-        self._try_turn()
+        self._try_turn(hub, trial)
 
     def _period(self, t: int) -> int | None:
         """The period whose keys carry tick t's messages (None: a fixed graph)."""
         return self.graph.period(t) if self.graph.scheduled else None
 
-    def _wrong_period(self, key: str, msg) -> str | None:
+    def _wrong_period(self, key: str, msg: wire.HubStatusMsg | wire.ProposalMsg) -> str | None:
         if key and wire.key_period(key) != self._period(msg.t):
             return f"message of tick {msg.t} on the key of period {wire.key_period(key)}"
         return None
@@ -145,15 +144,14 @@ class HubNode:
         self._last = msg
         self.node.publish(self.node.keys.proposal_in(self.hub_id, self._period(msg.t)), msg)
 
-    def _repeat(self) -> None:
-        if self._last is not None and self._last.t == self.hub.t:
+    def _repeat(self, hub: Hub) -> None:
+        if self._last is not None and self._last.t == hub.t:
             self.node.publish(self.node.keys.proposal_in(self.hub_id, self._period(self._last.t)), self._last)
 
-    def _try_turn(self) -> None:
-        hub = self.hub
+    def _try_turn(self, hub: Hub, trial: int) -> None:
         if self.global_view or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
             return
-        self._publish(wire.ProposalMsg.of(self.trial, hub.take_turn(hub.t, self.round)))
+        self._publish(wire.ProposalMsg.of(trial, hub.take_turn(hub.t, self.round)))
 
 
 def main(conf: dict, run: str, config: SimulationConfig, hub: int, stop) -> int:

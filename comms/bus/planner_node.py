@@ -20,7 +20,7 @@ from world.world import drone_hubs
 
 def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
     node = Node(conf, wire.Keys(run), PLANNER)
-    inbox: queue.Queue[wire.Wire] = queue.Queue()
+    inbox: queue.Queue[tuple[str, wire.Wire]] = queue.Queue()
     n_hubs = config.depots
     hub_of = drone_hubs(config.drones, n_hubs)
     try:
@@ -36,7 +36,7 @@ def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
                 continue
             if isinstance(msg, wire.EpisodeStart):
                 trial, planner, planned, sensed = msg.trial, setup.planner(config, msg.trial), -1, {}
-            elif isinstance(msg, wire.Sensed) and msg.trial == trial:
+            elif isinstance(msg, wire.Sensed) and msg.trial == trial and planner is not None:
                 if not planned < msg.t <= planned + 2:  # lockstep: the next tick, or one early report
                     node.reject(key, f"sensed for tick {msg.t} after planning tick {planned}")
                     continue

@@ -96,7 +96,7 @@ def make_run_pki(directory: Path, run: str, roles: list[str], routers: dict[str,
     ``routers`` maps each router's name to the host names and addresses clients reach it by. A router's
     certificate serves both its listener and its links to other routers (server and client use)."""
     private_dir(directory)
-    now = now or dt.datetime.now(dt.timezone.utc)
+    now = now or dt.datetime.now(dt.UTC)
     not_before, not_after = now - dt.timedelta(minutes=5), now + dt.timedelta(days=valid_days)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca_name = _name(f"mrta run {run} CA")
@@ -109,7 +109,8 @@ def make_run_pki(directory: Path, run: str, roles: list[str], routers: dict[str,
           .sign(ca_key, hashes.SHA256()))
     ca_path = public_write(directory / "ca.pem", _pem(ca))
     out: dict[str, TlsFiles] = {}
-    identities = [(r, [], False) for r in roles] + [(r, names, True) for r, names in routers.items()]
+    identities: list[tuple[str, list[str], bool]] = [(r, [], False) for r in roles]
+    identities += [(r, names, True) for r, names in routers.items()]
     for name, alt_names, server in identities:
         key, cert = _issue(ca_key, ca_name, name, alt_names, server=server, not_before=not_before,
                            not_after=not_after)
@@ -157,7 +158,7 @@ def common_name(cert: x509.Certificate) -> str:
 def check_identity(ca: Path, cert_path: Path, key_path: Path, *, role: str | None = None,
                    now: dt.datetime | None = None) -> x509.Certificate:
     """Refuse (TlsError) a CA, certificate or key that cannot make a valid mutual TLS identity."""
-    now = now or dt.datetime.now(dt.timezone.utc)
+    now = now or dt.datetime.now(dt.UTC)
     ca_cert = _load_cert(ca, "CA certificate")
     _check_dates(ca, ca_cert, now)
     cert = _load_cert(cert_path, "certificate")
@@ -202,7 +203,7 @@ def check_config(conf: zenoh.Config, role: str | None = None) -> None:
             raise TlsError(f"{cert}: no transport.link.tls.root_ca_certificate to verify the other side with")
         check_identity(Path(ca), Path(cert), Path(key), role=role if side == "connect" else None)
     if ca is not None and all(c is None for c, _, _ in pairs):
-        _check_dates(Path(ca), _load_cert(Path(ca), "CA certificate"), dt.datetime.now(dt.timezone.utc))
+        _check_dates(Path(ca), _load_cert(Path(ca), "CA certificate"), dt.datetime.now(dt.UTC))
 
 
 def endpoints(conf: zenoh.Config, section: str) -> list[str]:
@@ -224,7 +225,7 @@ def is_loopback(endpoint: str) -> bool:
     except ValueError:
         pass
     try:
-        found = {info[4][0] for info in socket.getaddrinfo(host, None)}
+        found = {str(info[4][0]) for info in socket.getaddrinfo(host, None)}
     except OSError:
         return False
     return bool(found) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in found)

@@ -356,8 +356,8 @@ class Keys:
         owner = KINDS.get(parts)
         if owner is None or type(msg) is not owner:
             return f"misplaced: {kind} on a key that carries {schema_name_of(owner) if owner else 'nothing'}"
-        if hub is not None and str(msg.hub) != hub:
-            return f"misplaced: {kind} of hub {msg.hub} on hub {hub[:12]}'s key"
+        if hub is not None and str(getattr(msg, "hub", None)) != hub:  # every kind on a hub's key has a hub
+            return f"misplaced: {kind} of hub {getattr(msg, 'hub', None)} on hub {hub[:12]}'s key"
         if isinstance(msg, RunInfo) and msg.run != self.run:
             return f"misplaced: RunInfo of run {msg.run[:40]!r} under run {self.run}"
         return None

@@ -14,6 +14,7 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Set as AbstractSet
 
 import zenoh
 
@@ -307,7 +308,7 @@ def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
         time.sleep(0.05)
 
 
-def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: set[str] = frozenset(),
+def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: AbstractSet[str] = frozenset(),
          start_timeout: float = 60.0, round_timeout: float = 10.0, realtime: float | None = None,
          viz: bool = True) -> int:
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
