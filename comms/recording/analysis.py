@@ -41,15 +41,16 @@ def _edge_costs(by_edge: Counter, bytes_edge: Counter) -> dict[str, Any]:
 def communication(rec: Recording, edges: list[tuple[int, int]], hubs: list[int],
                   comm: CommSchedule | None = None) -> dict[str, Any]:
     """Messages and bytes per kind and per edge; with a graph schedule, per edge in each period too."""
-    scheduled = comm is not None and comm.scheduled
-    periods = comm.periods if scheduled else ()
+    schedule = comm if comm is not None and comm.scheduled else None
+    periods = schedule.periods if schedule is not None else ()
     observers = defaultdict(list)
-    for h, j in edges:
-        observers[j].append(h)
+    for h, g in edges:
+        observers[g].append(h)
     by_kind: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     by_edge: Counter[tuple[str, str]] = Counter()
     bytes_edge: Counter[tuple[str, str]] = Counter()
-    split = [(Counter(), Counter()) for _ in periods]  # per period: messages, bytes per edge
+    split: list[tuple[Counter[tuple[str, str]], Counter[tuple[str, str]]]] = [
+        (Counter(), Counter()) for _ in periods]  # per period: messages, bytes per edge
 
     def count(a: str, b: str, size: int, period: int | None) -> None:
         by_edge[(a, b)] += 1
@@ -66,15 +67,16 @@ def communication(rec: Recording, edges: list[tuple[int, int]], hubs: list[int],
         period = wire.key_period(m.topic)
         if period is not None and period >= len(periods):
             continue  # a key of no period of this schedule: the router let nobody hear it
-        if scheduled and period is None and m.schema != wire.RAW and parts[2:3] == ["world"]:
+        if schedule is not None and period is None and m.schema != wire.RAW and parts[2:3] == ["world"]:
             t = json.loads(m.data).get("t")
-            period = comm.period(t) if isinstance(t, int) else None
+            period = schedule.period(t) if isinstance(t, int) else None
         if period is not None and len(parts) == 6:
             parts = parts[:3] + parts[4:]  # P/hub/p<k>/<j>/kind: the period is counted apart
         if len(parts) == 5 and parts[2] == "hub" and parts[4] in ("status", "proposal") \
                 and parts[3] in map(str, hubs):
             j = parts[3]
-            for h in (sorted(comm.observers(int(j), period)) if scheduled and period is not None else observers[int(j)]):
+            for h in (sorted(schedule.observers(int(j), period)) if schedule is not None and period is not None
+                      else observers[int(j)]):
                 count(f"hub{j}", f"hub{h}", size, period)
             count(f"hub{j}", "world", size, period)
         elif len(parts) == 5 and parts[3] == "tick" and parts[4] in map(str, hubs):
@@ -82,9 +84,9 @@ def communication(rec: Recording, edges: list[tuple[int, int]], hubs: list[int],
         elif len(parts) == 4 and parts[2] == "world" and parts[3] in ("round", "commit", "start"):
             for h in hubs:
                 count("world", f"hub{h}", size, period)
-    out = {"by_kind": {k: {"messages": n, "bytes": b} for k, (n, b) in sorted(by_kind.items())}}
+    out: dict[str, Any] = {"by_kind": {k: {"messages": n, "bytes": b} for k, (n, b) in sorted(by_kind.items())}}
     out |= _edge_costs(by_edge, bytes_edge)
-    if scheduled:
+    if schedule is not None:
         out["by_period"] = [{"period": p.index, "from": p.start, "to": p.end, "gamma": p.gamma,
                              "edges": [list(e) for e in p.edges]} | _edge_costs(*split[p.index]) for p in periods]
     return out
@@ -102,7 +104,7 @@ def analyze(rec: Recording) -> dict[str, Any]:
         out = batch_output(config.model_copy(update={"trials": len(complete_trials)}), complete_trials,
                            sum(r.wall_time for r in complete_trials), iterative=spec(config.policy).iterative)
         out.pop("wall_time_s")
-    per_hub: dict[int, dict[str, float]] = {h: Counter() for h in hubs}
+    per_hub: dict[int, defaultdict[str, float]] = {h: defaultdict(int) for h in hubs}
     for r in complete_trials:
         for o in r.outcomes:
             if o.delivered and 0 <= o.drone < len(hub_of):
@@ -129,7 +131,8 @@ def analyze(rec: Recording) -> dict[str, Any]:
     out["rounds_per_tick"] = {"ticks": int(rounds.size), "mean": float(rounds.mean()) if rounds.size else None,
                               "max": int(rounds.max()) if rounds.size else None,
                               "histogram": {str(k): int(v) for k, v in sorted(Counter(rounds.tolist()).items())}}
-    out["communication"] = communication(rec, [tuple(e) for e in info.edges], hubs, config.comm_schedule())
+    assert info is not None  # config() refused a recording without one
+    out["communication"] = communication(rec, [(a, b) for a, b in info.edges], hubs, config.comm_schedule())
     out["recording"] = {"path": str(rec.path), "messages": len(rec.messages), "complete": rec.complete,
                         "unreadable": rec.unreadable, "problem": rec.problem,
                         "raw_messages": sum(1 for m in rec.messages if m.schema == wire.RAW)}

@@ -137,8 +137,8 @@ class RecordedDecisions:
         heard = {h: p.core() for h in self._hubs
                  if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches
-            for h, p in heard.items():
-                for drone, task in p.choices:
+            for h, proposal in heard.items():
+                for drone, task in proposal.choices:
                     why = self._world.check_dispatch(h, drone, task, t)
                     if why is not None:
                         self._findings.illegal.append(f"trial {self._trial} tick {t} hub {h}: {why}")
@@ -178,6 +178,7 @@ def audit(rec: Recording) -> AuditReport:
     report = AuditReport()
     config = rec.config()
     info = rec.info()
+    assert info is not None  # config() refused a recording without one
     keys = wire.Keys(info.run)
     run = RecordedRun(rec, config)
     findings = Findings()
@@ -220,7 +221,7 @@ def schedule_checks(rec: Recording, config, report: AuditReport) -> None:
     """A graph schedule's announcements and keys against the recorded configuration's schedule."""
     comm = config.comm_schedule()
     changes = {(m.trial, m.period): m for _, m in rec.of(wire.GraphChangeMsg)}
-    reached = defaultdict(lambda: -1)  # per trial, the last tick reported
+    reached: defaultdict[int, int] = defaultdict(lambda: -1)  # per trial, the last tick reported
     for _, m in rec.of(wire.TickReportMsg):
         reached[m.trial] = max(reached[m.trial], m.t)
     wrong = []
@@ -234,8 +235,9 @@ def schedule_checks(rec: Recording, config, report: AuditReport) -> None:
                              + ("not announced" if (trial, p.index) not in changes else "edges or gamma differ"))
     report.add("every graph period was announced at its first tick with the schedule's edges and gamma",
                not wrong, "; ".join(wrong[:3]))
+    hub_kinds: tuple[type[wire.HubStatusMsg | wire.ProposalMsg], ...] = (wire.HubStatusMsg, wire.ProposalMsg)
     misplaced = [f"{r.topic} carries tick {m.t} (period {comm.period(m.t)})"
-                 for model in (wire.HubStatusMsg, wire.ProposalMsg) for r, m in rec.of(model)
+                 for model in hub_kinds for r, m in rec.of(model)
                  if wire.key_period(r.topic) != comm.period(m.t)]
     report.add("every hub message travelled on the keys of its tick's graph period", not misplaced,
                "; ".join(misplaced[:3]))

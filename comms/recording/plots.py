@@ -71,7 +71,8 @@ def draw_map(rec: Recording, out: Path, trial: int = 0) -> Path:
     ax.set_aspect(1 / np.cos(np.radians(hubs[:, 0].mean())))
     ax.set_xlabel("longitude")
     ax.set_ylabel("latitude")
-    ax.set_title(f"{config.policy} on {config.graph} graph{' with a schedule' if config.schedule else ''}, trial {trial}: "
+    ax.set_title(f"{config.policy} on {config.graph} graph{' with a schedule' if config.schedule else ''}, "
+                 f"trial {trial}: "
                  f"{result.packages - result.delivered} of {result.packages} late, {len(flights)} flights")
     ax.legend(loc="lower left", fontsize=8)
     path = out / f"map-trial{trial}.png"

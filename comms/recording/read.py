@@ -18,17 +18,19 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
-
 from pydantic import ValidationError
 
 from agents.registry import load_config
 from comms.bus import wire
 from comms.recording.metadata import intact
 from world.config import ConfigError, SimulationConfig
+
+W = TypeVar("W", bound=wire.Wire)
 
 
 @dataclass(frozen=True)
@@ -59,14 +61,14 @@ class Recording:
     unreadable: int = 0  # records (or whole chunks) that could not be recovered
     problem: str = ""
 
-    def of(self, model: type[wire.Wire]) -> list[tuple[Recorded, wire.Wire]]:
+    def of(self, model: type[W]) -> list[tuple[Recorded, W]]:
         """Every recorded message of one kind that validates, on a key of this run that carries it, in
         recording order."""
         name = wire.schema_name_of(model)
         keys = self.keys()
         found = []
         for m in self.messages:
-            if m.schema == name and (msg := m.decode()) is not None and keys is not None \
+            if m.schema == name and isinstance(msg := m.decode(), model) and keys is not None \
                     and keys.misplaced(m.topic, msg) is None:
                 found.append((m, msg))
         return found
@@ -84,7 +86,7 @@ class Recording:
     def info(self) -> wire.RunInfo | None:
         """The run's description: the first RunInfo on its own run's info key."""
         for m in self.messages:
-            if m.schema == "RunInfo" and (msg := m.decode()) is not None:
+            if m.schema == "RunInfo" and isinstance(msg := m.decode(), wire.RunInfo):
                 try:
                     if wire.Keys(msg.run).info == m.topic:
                         return msg

@@ -56,6 +56,7 @@ class McapSink:
     def _channel(self, key: str, schema: str) -> int:
         channel = self._channels.get((key, schema))
         if channel is None:
+            schema_id: int | None
             if schema == RAW:
                 schema_id, encoding = 0, RAW
             else:
