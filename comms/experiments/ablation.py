@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from comms.experiments.stats import Row, by_cell, cell_stats, paired
 from agents import registry
+from comms.experiments.stats import Row, by_cell, cell_stats, paired
 from comms.experiments.sweep import Sweep
 from world.reference import POLICIES
 from world.summary import t95
@@ -23,7 +23,7 @@ class Effect:
     label: str  # the switch (alone) or "+ switch" (cumulative)
     mean: float  # fraction late of the variant
     ci95: float  # half-width of its 95 % interval
-    effect: dict[str, float] | None  # paired difference (mean, ci95_low, ci95_high), None: no such cell
+    effect: dict[str, float]  # paired difference (mean, ci95_low, ci95_high)
     share: float | None  # of the gap to the paper's code (cumulative steps only)
 
 

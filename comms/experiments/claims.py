@@ -122,7 +122,8 @@ def _ibr_lowest(view: SweepView) -> Callable[[str, str, str], tuple[bool, str]]:
         ibr = view.stats(panel, value, "ibr", graph)
         if best == "ibr":
             runner_up, other = ranking[1]
-            return True, (f"IBR {_late(ibr.frac_late_mean)} lowest, next {_name(runner_up)} {_late(other.frac_late_mean)} "
+            return True, (f"IBR {_late(ibr.frac_late_mean)} lowest, "
+                          f"next {_name(runner_up)} {_late(other.frac_late_mean)} "
                           f"(IBR - {_name(runner_up)} {view.difference(panel, value, graph, 'ibr', runner_up)})")
         return False, (f"{_name(best)} {_late(best_stats.frac_late_mean)} < IBR {_late(ibr.frac_late_mean)} "
                        f"(IBR - {_name(best)} {view.difference(panel, value, graph, 'ibr', best)})")
@@ -154,7 +155,8 @@ def _trend(view: SweepView, panel: Panel, rising: bool) -> tuple[str, Holds]:
 
 
 def _step_ratio(view: SweepView, panel: str, value: str, graph: str, slow: str, fast: str) -> float:
-    return view.stats(panel, value, slow, graph).step_time_mean_s / view.stats(panel, value, fast, graph).step_time_mean_s
+    return (view.stats(panel, value, slow, graph).step_time_mean_s
+            / view.stats(panel, value, fast, graph).step_time_mean_s)
 
 
 def figure3_claims(view: SweepView) -> list[Claim]:
@@ -167,13 +169,16 @@ def figure3_claims(view: SweepView) -> list[Claim]:
                          "every policy's mean fraction late rises with p_new", *_trend(view, p, rising=True)))
         pts = [(p.name, v, g) for v, g in view.points(p)]
         out.append(Claim(name, "IBR remains competitive across all settings [of p_new]",
-                         f"IBR within {CLOSE} of the best policy at every p_new", *_per_point(pts, _ibr_close_to_best(view))))
+                         f"IBR within {CLOSE} of the best policy at every p_new",
+                         *_per_point(pts, _ibr_close_to_best(view))))
         if view.has("edd", "scoba"):
             def edd_scoba(panel_: str, value: str, graph: str) -> tuple[bool, str]:
                 edd, scoba = (view.stats(panel_, value, q, graph).frac_late_mean for q in ("edd", "scoba"))
-                return abs(edd - scoba) <= CLOSE, (f"EDD {_late(edd)}, SCoBA {_late(scoba)} "
-                                                   f"(EDD - SCoBA {view.difference(panel_, value, graph, 'edd', 'scoba')})")
-            out.append(Claim(name, "EDD and SCoBA have comparable performances", f"|EDD - SCoBA| <= {CLOSE} at every p_new",
+                return abs(edd - scoba) <= CLOSE, (
+                    f"EDD {_late(edd)}, SCoBA {_late(scoba)} "
+                    f"(EDD - SCoBA {view.difference(panel_, value, graph, 'edd', 'scoba')})")
+            out.append(Claim(name, "EDD and SCoBA have comparable performances",
+                             f"|EDD - SCoBA| <= {CLOSE} at every p_new",
                              *_per_point(pts, edd_scoba)))
     if w := panel("window"):
         out.append(Claim(name, "Longer windows give drones more flexibility to reach distant packages, improving "
@@ -186,7 +191,8 @@ def figure3_claims(view: SweepView) -> list[Claim]:
             def best_but_last(panel_: str, value: str, graph: str) -> tuple[bool, str]:
                 if (value, graph) != view.points(w)[-1]:
                     return lowest(panel_, value, graph)
-                gap = view.stats(panel_, value, "ibr", graph).frac_late_mean - view.stats(panel_, value, "scoba", graph).frac_late_mean
+                gap = (view.stats(panel_, value, "ibr", graph).frac_late_mean
+                       - view.stats(panel_, value, "scoba", graph).frac_late_mean)
                 return abs(gap) <= CLOSE, f"IBR - SCoBA {view.difference(panel_, value, graph, 'ibr', 'scoba')}"
             out.append(Claim(name, "IBR maintains the best performance across all window durations except for w = 45 "
                              "min, where its performance approaches that of SCoBA.",
@@ -231,9 +237,11 @@ def figure3_claims(view: SweepView) -> list[Claim]:
         def comparable(panel_: str, value: str, graph: str) -> tuple[bool, str]:
             ratio = max(_step_ratio(view, panel_, value, graph, "ibr", q) for q in ("edd", "hungarian"))
             return ratio <= SAME_ORDER, f"{ratio:.1f}x"
-        out.append(Claim(name, "under full communication, IBR achieves computation times comparable to EDD and Hungarian",
+        out.append(Claim(name, "under full communication, "
+                               "IBR achieves computation times comparable to EDD and Hungarian",
                          f"IBR's time per planning step at most {SAME_ORDER:g} x EDD's and Hungarian's in every "
-                         "configuration (shown: the larger of IBR/EDD and IBR/Hungarian)", *_per_point(configs, comparable)))
+                         "configuration (shown: the larger of IBR/EDD and IBR/Hungarian)",
+                         *_per_point(configs, comparable)))
     return out
 
 
@@ -245,7 +253,7 @@ def figure4_claims(view: SweepView) -> list[Claim]:
 
     def least_spread(panel: str, value: str, graph: str) -> tuple[bool, str]:
         spread = {p: view.stats(panel, value, p, graph).frac_late_std for p in view.sweep.policies}
-        lowest, other = sorted(spread, key=spread.get)[:2]
+        lowest, other = sorted(spread, key=spread.__getitem__)[:2]
         if lowest == "ibr":
             return True, f"IBR sd {spread['ibr']:.3f} lowest, next {_name(other)} {spread[other]:.3f}"
         return False, f"{_name(lowest)} sd {spread[lowest]:.3f} < IBR {spread['ibr']:.3f}"
@@ -269,7 +277,8 @@ def ratios(view: SweepView) -> dict[tuple[str, str, str], list[tuple[int, str, R
     for panel in view.sweep.panels:
         for value, setting in panel.points():
             for policy in view.sweep.policies:
-                reference = [r["delivered"] for r in view.cells[(panel.name, value, policy, view.sweep.reference_graph)]]
+                reference = [r["delivered"]
+                             for r in view.cells[(panel.name, value, policy, view.sweep.full_communication)]]
                 out[(panel.name, value, policy)] = [
                     (view.cells[(panel.name, value, policy, g)][0]["gamma"], g,
                      efficiency_ratio([r["delivered"] for r in view.cells[(panel.name, value, policy, g)]], reference))
@@ -285,7 +294,8 @@ def figure5_claims(view: SweepView) -> list[Claim]:
     if below5:
         met = sum(r.value > 0.98 for _, _, r in below5)
         low = min(below5, key=lambda item: item[2].value)
-        out.append(Claim(name, "the efficiency ratio remains above 0.98 for gamma(G) <= 4 across different parameter sweeps",
+        out.append(Claim(name, "the efficiency ratio remains above 0.98 for gamma(G) <= 4"
+                               " across different parameter sweeps",
                          "every ratio at gamma <= 4 exceeds 0.98",
                          f"lowest {low[2].value:.3f} ({low[0][1]}, gamma {low[1]}); {met} of {len(below5)} above 0.98",
                          _judge(met, len(below5))))
@@ -294,17 +304,20 @@ def figure5_claims(view: SweepView) -> list[Claim]:
         def drop_text(key: tuple[str, str, str], by_gamma: dict) -> tuple[bool, str]:
             drops = {g: by_gamma[g - 1].value - by_gamma[g].value for g in sorted(by_gamma) if g - 1 in by_gamma}
             last = drops.pop(5)
-            return all(last > d for d in drops.values()), f"{key[1]}: 4->5 {last:.3f}, largest before {max(drops.values(), default=math.nan):.3f}"
+            return all(last > d for d in drops.values()), (
+                f"{key[1]}: 4->5 {last:.3f}, largest before {max(drops.values(), default=math.nan):.3f}")
         results = [drop_text(k, v) for k, v in with5.items()]
         met = sum(ok for ok, _ in results)
-        out.append(Claim(name, "A sharper drop occurs when moving from gamma(G) = 4 to gamma(G) = 5 (complete isolation)",
+        out.append(Claim(name, "A sharper drop occurs when moving from gamma(G) = 4 to gamma(G) = 5"
+                               " (complete isolation)",
                          "in every scenario the ratio's drop from gamma 4 to 5 exceeds every earlier drop",
                          "; ".join(t for _, t in results) + f" ({met} of {len(results)})", _judge(met, len(results))))
         at5 = {key: by_gamma[5] for key, by_gamma in with5.items()}
         met = sum(0.85 <= r.value <= 0.91 for r in at5.values())
         out.append(Claim(name, "the ratio falls to approximately 0.86-0.90 depending on the scenario [at gamma(G) = 5]",
                          "every ratio at gamma 5 lies in [0.85, 0.91]",
-                         "; ".join(f"{k[1]} {r.value:.3f} [{r.ci95_low:.3f}, {r.ci95_high:.3f}]" for k, r in at5.items())
+                         "; ".join(f"{k[1]} {r.value:.3f} [{r.ci95_low:.3f}, {r.ci95_high:.3f}]"
+                                   for k, r in at5.items())
                          + f" ({met} of {len(at5)})", _judge(met, len(at5))))
         first = next(iter(at5))
         lowest = min(at5, key=lambda k: at5[k].value)
@@ -317,7 +330,7 @@ def figure5_claims(view: SweepView) -> list[Claim]:
 
 def judge(sweep: Sweep, table: list[Row]) -> list[Claim]:
     """Every claim of the sweep's figure, under each tie rule the sweep ran (rule by rule)."""
-    kind = {"late-and-time": figure3_claims, "late-boxes": figure4_claims,
+    kind: Callable[[SweepView], list[Claim]] = {"late-and-time": figure3_claims, "late-boxes": figure4_claims,
             "efficiency-ratio": figure5_claims}.get(sweep.figure, lambda _: [])  # poa-vs-gamma: no paper claim
     return [replace(c, ties=ties) for ties in sweep.ties for c in kind(SweepView(sweep, rows.under_rule(table, ties)))]
 
@@ -400,7 +413,8 @@ def ratios_to_first(view: SweepView) -> dict[tuple[str, str], list[tuple[str, st
         for policy in view.sweep.policies:
             first = [r["delivered"] for r in view.cells[(panel.name, *points[0][:1], policy, points[0][1])]]
             out[(panel.name, policy)] = [
-                (value, graph, efficiency_ratio([r["delivered"] for r in view.cells[(panel.name, value, policy, graph)]], first))
+                (value, graph,
+                 efficiency_ratio([r["delivered"] for r in view.cells[(panel.name, value, policy, graph)]], first))
                 for value, graph in points]
     return out
 
@@ -432,7 +446,7 @@ def welfare_against_reference(sweep: Sweep, table: list[Row]) -> list[dict[str, 
     view = SweepView(sweep, table)
     out = []
     for (panel, value, policy), points in ratios(view).items():
-        reference = view.cells[(panel, value, policy, sweep.reference_graph)]
+        reference = view.cells[(panel, value, policy, sweep.full_communication)]
         for gamma, graph, r in points:
             d = paired(view.cells[(panel, value, policy, graph)], reference, "delivered")
             out.append({"scenario": value, "policy": _name(policy), "graph": graph, "gamma": str(gamma),

@@ -110,7 +110,7 @@ def _efficiency_ratio(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
         ax = axes[0][col]
         for label, setting in panel.points():
             for policy in sweep.policies:
-                reference = [r["delivered"] for r in cells[(panel.name, label, policy, sweep.reference_graph)]]
+                reference = [r["delivered"] for r in cells[(panel.name, label, policy, sweep.full_communication)]]
                 gammas, ratios = [], []
                 for g in sweep.graphs_of(panel, setting):
                     cell_rows = cells[(panel.name, label, policy, g)]
@@ -143,7 +143,8 @@ def _ratio_to_first(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
                         color=spec(policy).colour, marker="o", ms=4, capsize=3, ls="none", label=spec(policy).label)
             for xi, q in zip(x, ratios):
                 ax.annotate(f"{q.value:.3f}", (xi, q.value), xytext=(6, -3), textcoords="offset points", fontsize=7)
-        labels = [f"{v} (mean $\\gamma$ {view.cells[(panel.name, v, sweep.policies[0], g)][0].get('gamma_mean', 0):.1f})"
+        labels = [f"{v} (mean $\\gamma$ "
+                  f"{view.cells[(panel.name, v, sweep.policies[0], g)][0].get('gamma_mean', 0):.1f})"
                   for v, g in view.points(panel)]
         ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
         ax.set_xticks(range(len(labels)), labels, fontsize=8, rotation=35, ha="right", rotation_mode="anchor")

@@ -26,11 +26,13 @@ def _table(entries: list[dict[str, str]]) -> list[str]:
 def _run_line(meta: dict[str, Any]) -> str:
     d = meta["definition"]
     trials = d["quick"]["trials"] if meta["quick"] else d["trials"]
-    quick = (f" **Quick run** (`--quick`: horizon {d['quick']['horizon']}, arrivals until {d['quick']['arrivals_until']}),"
+    quick = (f" **Quick run** (`--quick`: horizon {d['quick']['horizon']},"
+             f" arrivals until {d['quick']['arrivals_until']}),"
              " not the paper's protocol." if meta["quick"] else "")
     return (f"{trials} trials per cell, seed {d['seed']}; {meta['cells']} cells, {meta['configurations']} distinct "
             f"configurations, {meta['rows']} rows in `{meta['csv']}`. Last `mrta sweep`: {meta['run']} configurations "
-            f"run, {meta['cached']} from the cache, {meta['wall_time_s']:.0f} s wall time on {meta['cpus']} cores.{quick}")
+            f"run, {meta['cached']} from the cache,"
+            f" {meta['wall_time_s']:.0f} s wall time on {meta['cpus']} cores.{quick}")
 
 
 def _ablation_sections(sweep, full: list[dict[str, Any]]) -> list[str]:
@@ -70,8 +72,10 @@ def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
         table = rows.under_rule(full, sweep.ties[0])
         figure = os.path.relpath(where / meta["figures"][0], folder)
         rules = (f" Figure and tables below: tie rule `{sweep.ties[0]}`; the claims are judged under each of "
-                 f"{', '.join(f'`{t}`' for t in sweep.ties)}." if len(sweep.ties) > 1 else f" Tie rule `{sweep.ties[0]}`.")
-        sections += [f"## {sweep.name}: {sweep.title}", "", _run_line(meta) + rules, "", f"![{sweep.name}]({figure})", ""]
+                 f"{', '.join(f'`{t}`' for t in sweep.ties)}." if len(sweep.ties) > 1
+                 else f" Tie rule `{sweep.ties[0]}`.")
+        sections += [f"## {sweep.name}: {sweep.title}", "", _run_line(meta) + rules, "",
+                     f"![{sweep.name}]({figure})", ""]
         if sweep.figure == "ablation":
             sections += _ablation_sections(sweep, full)
         if sweep.figure == "ratio-to-first":
@@ -89,19 +93,20 @@ def write_report(folder: Path) -> tuple[Path, list[claims.Claim]]:
         if sweep.figure == "late-boxes":
             entries = claims.paired_against_first_graph(sweep, table)
             for panel in sweep.panels:
-                sections += [f"### {panel.title}: fraction late minus under the first graph, paired (mean [95% CI])", ""]
+                sections += [f"### {panel.title}: fraction late minus under the first graph"
+                             f", paired (mean [95% CI])", ""]
                 sections += _table([e for e in entries if e["panel"] == panel.title])
     counts = {h: sum(c.holds == h for c in judged) for h in ("yes", "partly", "no")}
     claim_rows = [{"#": str(i), "sweep": c.figure, "ties": c.ties, "claim (the paper's words)": c.claim,
                    "how judged": c.rule, "measured": c.measured, "holds": c.holds} for i, c in enumerate(judged, 1)]
-    rules = list(dict.fromkeys(c.ties for c in judged))
+    tie_rules = list(dict.fromkeys(c.ties for c in judged))
     verdicts: dict[tuple[str, str], dict[str, str]] = {}
     for c in judged:
         verdicts.setdefault((c.figure, c.claim), {"sweep": c.figure, "claim": c.claim})[c.ties] = c.holds
-    by_rule = [v | {"changes with the rule": "yes" if len({v.get(r) for r in rules}) > 1 else ""}
+    by_rule = [v | {"changes with the rule": "yes" if len({v.get(r) for r in tie_rules}) > 1 else ""}
                for v in verdicts.values()]
     per_rule = ", ".join(f"`{r}` {sum(c.holds == 'yes' for c in judged if c.ties == r)} of "
-                         f"{sum(c.ties == r for c in judged)}" for r in rules)
+                         f"{sum(c.ties == r for c in judged)}" for r in tie_rules)
     text = "\n".join([
         "# The paper's claims, measured", "",
         f"{len(judged)} claims: {counts['yes']} hold, {counts['partly']} partly, {counts['no']} do not. "

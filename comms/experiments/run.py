@@ -58,6 +58,13 @@ class Cache:
             return None
         return data["trials"]
 
+    def stored(self, config: SimulationConfig) -> list[dict[str, Any]]:
+        """The trials of a configuration that has run."""
+        found = self.get(config)
+        if found is None:
+            raise RuntimeError(f"the cache lacks the trials of {self._path(config)}")
+        return found
+
     def put(self, config: SimulationConfig, records: list[dict[str, Any]]) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         _write_atomically(self._path(config), json.dumps({"config": config.model_dump(mode="json"), "trials": records}))
@@ -144,7 +151,7 @@ def run_sweep(sweep: Sweep, out: Path, *, quick: bool = False, workers: int | No
     if up_to_date:
         return outcome(previous["rows"])
     table = [rows.row(sweep.name, cell, trial, record)
-             for cell in all_cells for trial, record in enumerate(cache.get(cell.config))]
+             for cell in all_cells for trial, record in enumerate(cache.stored(cell.config))]
     rows.write_csv(csv_path, table)
     # imported here: matplotlib costs a second, which neither an up-to-date sweep nor a worker needs
     from comms.experiments import plots

@@ -138,6 +138,13 @@ class Sweep(BaseModel):
     quick: Quick = Quick()
     panels: list[Panel] = Field(min_length=1)
 
+    @property
+    def full_communication(self) -> str:
+        """The reference graph of an efficiency-ratio sweep (validated present in those)."""
+        if self.reference_graph is None:
+            raise ValueError(f"sweep {self.name!r} has no reference_graph")
+        return self.reference_graph
+
     @model_validator(mode="after")
     def _cells_are_valid(self) -> Sweep:
         for where, table in [("[base]", self.base)] + [(f"panel {p.name!r} settings", p.settings) for p in self.panels]:
