@@ -17,7 +17,7 @@ import time
 import types
 import typing
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from pydantic import BaseModel
 
@@ -34,7 +34,7 @@ EXIT_USAGE = 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse would print the usage too)
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse would print the usage too)
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
@@ -115,7 +115,8 @@ def add_episode_flags(p: argparse.ArgumentParser, config_flag: str = "--config")
         g.add_argument("--" + name.replace("_", "-"), dest=name, **kind,
                        help=described + ("" if "action" in kind else _shown(field.default)))
     g.add_argument("--reference-compat", action="store_true", dest="reference_compat",
-                   help="turn on every reference behaviour (the paper's code's defects and differences; see --reference)")
+                   help="turn on every reference behaviour (the paper's code's defects and differences; "
+                   "see --reference)")
     g.add_argument("--reference", metavar="KEY[,KEY]", dest="reference_switches",
                    help="turn on the named reference behaviours (a [reference] table in TOML): " + ", ".join(SWITCHES))
 

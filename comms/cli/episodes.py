@@ -35,7 +35,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def results_table(out: dict[str, Any]) -> None:
     us = lambda s: "-" if s is None else f"{s * 1e6:.1f} us"  # noqa: E731
     print(f"{out['policy']} on {out['graph']} graph (gamma {out['gamma']}), {out['depots']} depots, "
-          f"{out['drones']} drones, p_new {out['p_new']}, window {out['window']:g}, {out['trials']} trial(s), seed {out['seed']}")
+          f"{out['drones']} drones, p_new {out['p_new']}, window {out['window']:g}, {out['trials']} trial(s), "
+          f"seed {out['seed']}")
     rows = [
         ("fraction late", f"{out['frac_late_mean']:.4f} +/- {out['frac_late_sem']:.4f} (s.e.)"),
         ("packages per trial", f"{out['tasks_mean']:.1f} (delivered {out['delivered_mean']:.1f}, "
@@ -204,9 +205,11 @@ def _run(sub: argparse._SubParsersAction) -> None:
                    help="serve the map (hubs, drones, packages) on a Foxglove WebSocket server during the run")
     r.add_argument("--live-port", type=int, default=8765, dest="live_port", help="its port (default 8765; 0: any free)")
     r.add_argument("--tls", action="store_true",
-                   help="mutual TLS on every link, with a CA, certificates and keys made for this run (logs/<run>/credentials)")
+                   help="mutual TLS on every link, with a CA, certificates and keys made for this run "
+                   "(logs/<run>/credentials)")
     r.add_argument("--sites", type=int, default=1,
-                   help="routers, one per site, linked to site 1's; hubs split over them in blocks (needs --tls; default 1)")
+                   help="routers, one per site, linked to site 1's; hubs split over them in blocks "
+                   "(needs --tls; default 1)")
     r.set_defaults(func=cmd_run)
 
 

@@ -114,7 +114,8 @@ def _bench(sub: argparse._SubParsersAction) -> None:
                        "another day are printed apart, labelled, and divided into nothing.")
     b.add_argument("--trials", type=int, default=20, help="trials per repeat (default 20)")
     b.add_argument("--repeats", type=int, default=5, help="interleaved repeats per row (default 5)")
-    b.add_argument("--configs", default="5/15,5/50,10/100", help="depots/drones, comma-separated (default 5/15,5/50,10/100)")
+    b.add_argument("--configs", default="5/15,5/50,10/100",
+                   help="depots/drones, comma-separated (default 5/15,5/50,10/100)")
     b.add_argument("--reference-cmd", dest="reference_cmd", metavar="CMD",
                    help="a shell command to time in the same repeats (for example the paper's code); {depots}, "
                    "{drones}, {policy} and {trials} are replaced; it must run that many trials; if its last "
@@ -135,7 +136,8 @@ def _sweep(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("sweep", metavar="FILE.toml", help="a sweep file, or a shipped sweep's name: fig3, fig4, fig5, poa")
     sw.add_argument("--out", required=True, metavar="DIR", help="folder for the results and the cache")
     sw.add_argument("--quick", action="store_true",
-                    help="few trials and a shorter horizon (the sweep's [quick]), with its own cache and <name>-quick.* files")
+                    help="few trials and a shorter horizon (the sweep's [quick]), "
+                    "with its own cache and <name>-quick.* files")
     sw.add_argument("--workers", type=int, help="processes for the trials (default: one per core)")
     add_cluster_flag(sw)
     sw.add_argument("--json", action="store_true", help="print what was done as one JSON object")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Mapping
 
 from agents.policy import PolicyError
 from agents.registry import load_config, spec
@@ -29,6 +30,7 @@ def cmd_check_policy(args: argparse.Namespace) -> int:
     if sys.stderr.isatty():
         sys.stderr.write("\r\033[K")
     passed = all(r.passed is not False for r in results)
+    times: Mapping[str, Mapping[str, float | None]]
     try:
         times = conformance.step_times(config, args.trials)
         untimed = None

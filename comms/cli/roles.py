@@ -110,7 +110,8 @@ def _router(sub: argparse._SubParsersAction) -> None:
     ro.add_argument("-c", "--zenoh-config", "--config", dest="zenoh_config", metavar="FILE",
                     help="router configuration (JSON5), e.g. the output of 'mrta acl'")
     ro.add_argument("--run", default="", help="(unused by the router; accepted for symmetry)")
-    ro.add_argument("--users", metavar="FILE", help="the user table ('user:password' lines), if not the configuration's")
+    ro.add_argument("--users", metavar="FILE",
+                    help="the user table ('user:password' lines), if not the configuration's")
     from comms.bus.node import add_tls_flags
 
     add_tls_flags(ro.add_argument_group("TLS (the router's certificate and key; clients' certificates are required)"))
