@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import sys
 
+import zenoh
+
 from agents import setup
 from agents.hub import Hub
 from agents.policy import PolicyError
@@ -154,7 +156,7 @@ class HubNode:
         self._publish(wire.ProposalMsg.of(trial, hub.take_turn(hub.t, self.round)))
 
 
-def main(conf: dict, run: str, config: SimulationConfig, hub: int, stop) -> int:
+def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, hub: int, stop) -> int:
     """Until stopped; a policy that fails (:class:`PolicyError`) ends the process with status 2, so
     that the world takes this hub out as it does a dead one."""
     node = Node(conf, wire.Keys(run), hub_role(hub))

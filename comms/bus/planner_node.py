@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import queue
 
+import zenoh
+
 from agents import setup
 from comms.bus import wire
 from comms.bus.acl import PLANNER
@@ -18,7 +20,7 @@ from world.config import SimulationConfig
 from world.world import drone_hubs
 
 
-def main(conf: dict, run: str, config: SimulationConfig, stop) -> int:
+def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop) -> int:
     node = Node(conf, wire.Keys(run), PLANNER)
     inbox: queue.Queue[tuple[str, wire.Wire]] = queue.Queue()
     n_hubs = config.depots

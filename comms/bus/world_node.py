@@ -308,9 +308,9 @@ def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
         time.sleep(0.05)
 
 
-def main(conf: dict, run: str, config: SimulationConfig, stop, *, wait_for: AbstractSet[str] = frozenset(),
-         start_timeout: float = 60.0, round_timeout: float = 10.0, realtime: float | None = None,
-         viz: bool = True) -> int:
+def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
+         wait_for: AbstractSet[str] = frozenset(), start_timeout: float = 60.0, round_timeout: float = 10.0,
+         realtime: float | None = None, viz: bool = True) -> int:
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
     node = Node(conf, wire.Keys(run), WORLD)
     hubs = list(range(1, config.depots + 1))
