@@ -37,7 +37,7 @@ def complete(n_hubs: int) -> nx.DiGraph:
 
 
 def empty(n_hubs: int) -> nx.DiGraph:
-    g = nx.DiGraph()
+    g: nx.DiGraph = nx.DiGraph()
     g.add_nodes_from(range(1, n_hubs + 1))
     return g
 
