@@ -29,9 +29,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from agents.registry import decentralised, load_config, params_of, spec
 from comms.local import run_episode, run_trials
 from comms.plain import plain_trial
-from agents.registry import decentralised, load_config, params_of, spec
 from world.config import SimulationConfig
 
 CONFIGS = ((5, 15), (5, 50), (10, 100))
@@ -56,9 +56,8 @@ RECORDED = {
 
 def bench_config(depots: int, drones: int, policy: str, trials: int) -> SimulationConfig:
     at_scale = spec(policy).at_scale
-    scaled = at_scale is not None and (depots, drones) != CONFIGS[0]
-    return load_config(policy=policy, depots=depots, drones=drones, trials=trials,
-                       **({policy: dict(at_scale)} if scaled else {}))
+    scaled = {policy: dict(at_scale)} if at_scale is not None and (depots, drones) != CONFIGS[0] else {}
+    return load_config(policy=policy, depots=depots, drones=drones, trials=trials, **scaled)
 
 
 def _load() -> float:
@@ -148,14 +147,16 @@ def measure(depots: int, drones: int, policy: str, trials: int, repeats: int = 5
         "wall_per_trial_s": spread([r["wall_per_trial_s"] for r in project]),
         "frac_late": project[0]["frac_late"],
     }
-    if spec(policy).params is not None:
-        row["params"] = params_of(config).model_dump()
+    params = params_of(config)
+    if params is not None:
+        row["params"] = params.model_dump()
     for name in ("plain", "reference"):
         if name not in runs:
             continue
         other = runs[name]
         row[name] = {"wall_per_trial_s": spread([r["wall_per_trial_s"] for r in other]),
-                     "wall_ratio": spread([o["wall_per_trial_s"] / p["wall_per_trial_s"] for o, p in zip(other, project)])}
+                     "wall_ratio": spread([o["wall_per_trial_s"] / p["wall_per_trial_s"]
+                                           for o, p in zip(other, project)])}
         if all(o["step_mean_s"] is not None for o in other):
             row[name]["step_mean_s"] = spread([o["step_mean_s"] for o in other])
             row[name]["step_ratio"] = spread([o["step_mean_s"] / p["step_mean_s"] for o, p in zip(other, project)])
@@ -212,9 +213,11 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
     print(f"{'config':<8}{'policy':<11}{'step mean':>26}{'step min-mean':>15}{'step median':>26}{'wall per trial':>28}"
           f"{'load':>18}")
     for r in rows:
-        print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}{_s(r['step_mean_s']):>26}{_t(r['step_mean_min_s']):>15}"
+        print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
+              f"{_s(r['step_mean_s']):>26}{_t(r['step_mean_min_s']):>15}"
               f"{_s(r['step_median_s']):>26}"
-              f"{_s(r['wall_per_trial_s'], 1e-3, 'ms'):>28}{r['load']['median']:>8.2f} [{r['load']['min']:.1f}-{r['load']['max']:.1f}]")
+              f"{_s(r['wall_per_trial_s'], 1e-3, 'ms'):>28}"
+              f"{r['load']['median']:>8.2f} [{r['load']['min']:.1f}-{r['load']['max']:.1f}]")
     for name, label in (("plain", "the plain loop of the same model (comms/plain.py; centralised IBR over dicts)"),
                         ("reference", f"the reference command: {reference_cmd}")):
         measured = [r for r in rows if name in r]
@@ -223,25 +226,28 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
         print(f"beside {label}, same run")
         for r in measured:
             o = r[name]
-            step = (f"step mean {_s(o['step_mean_s'])}, ratio {_x(o['step_ratio'])}" if "step_ratio" in o
-                    else "step: not reported")
+            steps = (f"step mean {_s(o['step_mean_s'])}, ratio {_x(o['step_ratio'])}" if "step_ratio" in o
+                     else "step: not reported")
             if "step_min_ratio" in o:
-                step += f"; step min-mean {_t(o['step_mean_min_s'])}, ratio {o['step_min_ratio']:.2f}x"
-            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}wall per trial {_s(o['wall_per_trial_s'], 1e-3, 'ms')}, "
-                  f"ratio {_x(o['wall_ratio'])}; {step}")
+                steps += f"; step min-mean {_t(o['step_mean_min_s'])}, ratio {o['step_min_ratio']:.2f}x"
+            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
+                  f"wall per trial {_s(o['wall_per_trial_s'], 1e-3, 'ms')}, "
+                  f"ratio {_x(o['wall_ratio'])}; {steps}")
     scoba = [r for r in rows if "step_mean_over_ibr" in r]
     if scoba:
         print("global-view policy / IBR time per planning step, same run (the paper: about two orders of magnitude)")
         for r in scoba:
             shown = ", ".join(f"{k} {v}" for k, v in r.get("params", {}).items())
-            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}mean {r['step_mean_over_ibr']:.1f}x, "
+            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
+                  f"mean {r['step_mean_over_ibr']:.1f}x, "
                   f"median {r['step_median_over_ibr']:.1f}x  ({shown})")
     recorded = [r for r in rows if r["recorded"]]
     if recorded:
         print(RECORDED_SOURCE + ":")
         for r in recorded:
             rec = r["recorded"]
-            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}step mean {rec['step_mean_s'] * 1e3:.2f} ms, wall per "
+            print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
+                  f"step mean {rec['step_mean_s'] * 1e3:.2f} ms, wall per "
                   f"trial {rec['wall_per_trial_s']:.2f} s, late {rec['frac_late']:.3f}; ratio to this project then "
                   f"{rec['step_ratio_then']}")
     return 0
@@ -253,7 +259,7 @@ def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: in
     import tempfile
     from pathlib import Path
 
-    from comms.deploy import Deployment
+    from comms.bus.deploy import Deployment
 
     config = load_config(policy=policy, depots=depots, drones=drones, trials=trials)
     with tempfile.TemporaryDirectory() as logs, Deployment(config, logs=Path(logs), viz=viz) as d:
@@ -269,7 +275,7 @@ def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: in
 
 
 def _outcomes(msg):
-    from comms.world_node import episode_result
+    from comms.bus.world_node import episode_result
 
     return episode_result(msg).outcomes
 
@@ -284,7 +290,8 @@ def deploy_main(policies: list[str] | None = None, as_json: bool = False, config
     print(f"{'config':<8}{'policy':<11}{'map topics':<12}{'run ticks/s':>12}{'simulate ticks/s':>18}"
           f"{'overhead/tick':>15}{'same':>6}")
     for r in rows:
-        print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}{'on' if r['viz'] else 'off':<12}{r['deploy_ticks_per_s']:>12.0f}"
+        print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
+              f"{'on' if r['viz'] else 'off':<12}{r['deploy_ticks_per_s']:>12.0f}"
               f"{r['simulate_ticks_per_s']:>18.0f}{r['overhead_per_tick_s'] * 1e3:>12.2f} ms"
               f"{'yes' if r['same_outcomes'] else 'NO':>6}")
     return 0

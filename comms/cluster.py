@@ -103,16 +103,19 @@ class DaskCluster:
         self.cores = sum(self._client.nthreads().values())
 
     def run(self, fn: Callable[[Job], Result], jobs: Sequence[Job]) -> Iterator[tuple[int, Result]]:
+        client = self._client
+        if client is None:
+            raise RuntimeError(f"{self.name} is closed")
         size = batch_size(len(jobs), self.cores)
         starts = range(0, len(jobs), size)
-        futures = self._client.map(_batch, [fn] * len(starts), [jobs[i:i + size] for i in starts], pure=False)
+        futures = client.map(_batch, [fn] * len(starts), [jobs[i:i + size] for i in starts], pure=False)
         first = {future.key: i for future, i in zip(futures, starts)}
         try:
             # a batch whose worker died is run again by the scheduler; its future still finishes once
-            for future, results in self._distributed.as_completed(futures, with_results=True, loop=self._client.loop):
+            for future, results in self._distributed.as_completed(futures, with_results=True, loop=client.loop):
                 yield from enumerate(results, first[future.key])
         finally:
-            self._client.cancel(futures)
+            client.cancel(futures)
 
     def close(self) -> None:
         if self._client is not None:

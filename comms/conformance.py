@@ -22,8 +22,11 @@ import numpy as np
 from agents.policy import IDLE, HubView, PolicyError, protocol_problem, response_problem
 from agents.registry import load_config, make_policy
 from comms.local import Episode, run_centralized_episode, run_episode
+from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
+from world.messages import Commit
 from world.summary import summarize
+from world.world import World
 
 GRAPHS = ("complete", "ring", "empty")
 DEPLOYED = dict(horizon=30, arrivals_until=20)  # a short deployed run
@@ -101,8 +104,11 @@ def legal_dispatches(config: SimulationConfig) -> str:
         sent: dict[int, set[int]] = defaultdict(set)  # tick -> drones dispatched
         dispatch = world.dispatch
 
-        def checked(t: int, hub: int, choices, world=world, attempted=attempted, sent=sent, dispatch=dispatch):
-            seen = attempted[hub].union(*(attempted[g] for g in episode.graph.observed(hub, episode.graph.period(t))))
+        def checked(t: int, hub: int, choices: tuple[tuple[int, int], ...], world: World = world,
+                    attempted: dict[int, set[int]] = attempted, sent: dict[int, set[int]] = sent,
+                    dispatch: Callable[[int, int, tuple[tuple[int, int], ...]], list[str]] = dispatch,
+                    comm: CommSchedule = episode.graph, graph: str = graph) -> list[str]:
+            seen = attempted[hub].union(*(attempted[g] for g in comm.observed(hub, comm.period(t))))
             for drone, task in choices:
                 why = world.check_dispatch(hub, drone, task, t)
                 if why is not None:
@@ -117,18 +123,20 @@ def legal_dispatches(config: SimulationConfig) -> str:
                 sent[t].add(drone)
             return dispatch(t, hub, choices)
 
-        world.dispatch = checked
+        # this episode's world and transport only, wrapped in place (mypy forbids assigning to a method)
+        world.dispatch = checked  # type: ignore[method-assign]
         transport = episode.transport()
-        commit = transport.commit
+        forward = transport.commit
 
-        def committed(c, world=world, attempted=attempted, commit=commit):
+        def committed(commit: Commit, world: World = world, attempted: dict[int, set[int]] = attempted,
+                      forward: Callable[[Commit], None] = forward) -> None:
             # after the tick, so that the same tick's choices of other hubs are not in the past
             for drone, f in world.flights.items():
-                if f.depart == c.t:
+                if f.depart == commit.t:
                     attempted[world.hub_of[drone]].add(f.task)
-            commit(c)
+            forward(commit)
 
-        transport.commit = committed
+        transport.commit = committed  # type: ignore[method-assign]
         result = episode.run(transport)
         if result.rejected:
             raise Failed(f"{graph} graph: the world refused {result.rejected} dispatch(es)")

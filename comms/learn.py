@@ -110,7 +110,8 @@ class HubsEnv(ParallelEnv):
             raise ConfigError("max_packages and rounds must be at least 1")
         own = spec(self.config.policy)
         if set(hubs) - set(self.learners) and own.global_view:
-            raise ConfigError(f"{self.config.policy} plans for the whole fleet: it cannot run the hubs that do not learn")
+            raise ConfigError(f"{self.config.policy} plans for the whole fleet"
+                              f": it cannot run the hubs that do not learn")
         self.rounds = rounds if rounds is not None else make_policy(self.config).max_rounds
         self._plans_for_peers = own.policy.plans_for_peers
         self.strict = strict
@@ -122,7 +123,7 @@ class HubsEnv(ParallelEnv):
         self._worker: threading.Thread | None = None
         self.result: EpisodeResult | None = None
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019 (PettingZoo: the same space object on every call; it lives as long as the env)
     def observation_space(self, agent: str) -> spaces.Dict:
         k, d, horizon = self._k, self._d, float(self.config.horizon)
         times = spaces.Box(-np.inf, np.inf, (k,), np.float64)
@@ -143,7 +144,7 @@ class HubsEnv(ParallelEnv):
             "action_mask": spaces.Tuple([spaces.MultiBinary(k + 1) for _ in range(d)]),
         })
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019 (as observation_space)
     def action_space(self, agent: str) -> spaces.MultiDiscrete:
         return spaces.MultiDiscrete([self._k + 1] * self._d)
 
@@ -300,6 +301,8 @@ class HubsEnv(ParallelEnv):
     def _delivered(self) -> dict[int, float]:
         """What each learning hub's drones delivered in the episode (the world's final account)."""
         hub_of = drone_hubs(self.config.drones, self.config.depots)
+        if self.result is None:
+            raise RuntimeError("the episode is not over")
         by_hub = dict.fromkeys(self.learners, 0.0)
         for o in self.result.outcomes:
             if o.delivered and hub_of[o.drone] in by_hub:

@@ -17,7 +17,7 @@ from agents.policy import Policy
 from agents.registry import make_policy
 from agents.schedule import TurnSchedule
 from comms.cluster import Executor, LocalPool
-from world.clock import run_world
+from world.clock import Transport, run_world
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
@@ -73,7 +73,7 @@ class FleetInProcess(HubsInProcess):
     for its own drones, as the hub and planner processes do on Zenoh. The planner takes its rounds
     itself: its answer is final (one round of the world's)."""
 
-    def __init__(self, graph: nx.DiGraph, hubs: dict[int, Hub], schedule: TurnSchedule,
+    def __init__(self, graph: nx.DiGraph | CommSchedule, hubs: dict[int, Hub], schedule: TurnSchedule,
                  planner: CentralPlanner) -> None:
         super().__init__(graph, hubs, schedule)
         self._planner = planner
@@ -121,7 +121,7 @@ class Episode:
             return FleetInProcess(self.graph, self.hubs(), self.schedule, self.planner())
         return HubsInProcess(self.graph, self.hubs(), self.schedule)
 
-    def run(self, transport: HubsInProcess) -> EpisodeResult:
+    def run(self, transport: Transport) -> EpisodeResult:
         """The trial over ``transport``; a fleet planner's answer is final (one round of the world's)."""
         started = time.perf_counter()
         rounds = 1 if isinstance(transport, FleetInProcess) else self.policy.max_rounds
@@ -153,9 +153,9 @@ def run_trials(config: SimulationConfig, *, workers: int | None = None, executor
     """Trials 0..trials-1 of a configuration, spread over the cores (``workers`` processes) or over
     ``executor``'s; results in trial order."""
     jobs = [(config, trial) for trial in range(config.trials)]
-    results: list[EpisodeResult | None] = [None] * len(jobs)
+    results: dict[int, EpisodeResult] = {}
     for done, (trial, result) in enumerate((executor or LocalPool(workers)).run(_run_one, jobs), 1):
         results[trial] = result
         if progress:
             progress(done, len(jobs))
-    return results
+    return [results[trial] for trial in range(len(jobs))]

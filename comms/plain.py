@@ -84,14 +84,14 @@ def plain_trial(config: SimulationConfig, trial: int) -> tuple[tuple[PackageOutc
             changed = False
             for d in drones:
                 best_task, best_gain = None, 0.0
-                for k in available:
-                    others = [p[j, k.id] for j in drones if j != d and choice.get(j) == k.id]
+                for package in available:
+                    others = [p[j, package.id] for j in drones if j != d and choice.get(j) == package.id]
                     if config.welfare == "max":
-                        gain = p[d, k.id] - max(others, default=0.0)
+                        gain = p[d, package.id] - max(others, default=0.0)
                     else:
-                        gain = p[d, k.id] * math.prod(1.0 - q for q in others)
+                        gain = p[d, package.id] * math.prod(1.0 - q for q in others)
                     if gain > best_gain:
-                        best_task, best_gain = k.id, gain
+                        best_task, best_gain = package.id, gain
                 if choice.get(d) != best_task:
                     changed = True
                 if best_task is None:
@@ -116,10 +116,10 @@ def plain_trial(config: SimulationConfig, trial: int) -> tuple[tuple[PackageOutc
         if k not in completed and when <= tasks[k].deadline:
             completed[k] = (drone, max(when, tasks[k].start))
     outcomes = []
-    for k in tasks:
-        done = completed.get(k.id)
+    for package in tasks:
+        done = completed.get(package.id)
         if done is not None and done[1] <= config.horizon:
-            outcomes.append(PackageOutcome(task=k.id, delivered=True, drone=done[0], time=done[1]))
+            outcomes.append(PackageOutcome(task=package.id, delivered=True, drone=done[0], time=done[1]))
         else:
-            outcomes.append(PackageOutcome(task=k.id, delivered=False, drone=-1, time=math.nan))
+            outcomes.append(PackageOutcome(task=package.id, delivered=False, drone=-1, time=math.nan))
     return tuple(outcomes), step_times

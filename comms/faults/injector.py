@@ -30,7 +30,7 @@ class FaultInjector:
         self._spares: dict[int, str] = {}  # id of a fault -> the name of the spare that ends it
         recorders = 0
         for f in sorted(plan.faults, key=lambda f: f.at):
-            if f.kind == "kill-hub" and f.until is not None:
+            if f.kind == "kill-hub" and f.until is not None and f.hub is not None:  # a hub kind has a hub
                 self._spares[id(f)] = self._spare(acl.hub_role(f.hub), list(self.d._args[acl.hub_role(f.hub)]))
             elif f.kind == "restart-recorder":
                 recorders += 1
@@ -75,12 +75,11 @@ class FaultInjector:
 
     def _do(self, f, tick: int) -> None:
         d = self.d
-        role = acl.hub_role(f.hub) if f.hub else None
         self._note(f"{f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
         if f.kind == "kill-hub":
-            d.processes[role].popen.kill()
+            d.processes[acl.hub_role(f.hub)].popen.kill()
         elif f.kind == "stall-hub":
-            d.processes[role].popen.send_signal(signal.SIGSTOP)
+            d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGSTOP)
         elif f.kind == "restart-router":
             router = d.processes["router"]
             router.popen.kill()

@@ -66,7 +66,7 @@ class FaultPlan(BaseModel):
                 raise ValueError(f"fault {f.kind} at tick {f.at}: hub {f.hub} does not exist (hubs are 1..{hubs})")
 
     def proxied_hubs(self) -> set[int]:
-        return {f.hub for f in self.faults if f.kind in LINK_KINDS}
+        return {f.hub for f in self.faults if f.kind in LINK_KINDS and f.hub is not None}
 
 
 def load_plan(path: str | Path) -> FaultPlan:
