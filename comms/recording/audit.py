@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from agents import setup
 from agents.registry import make_policy, spec
@@ -162,7 +162,9 @@ def _check_results(run: RecordedRun, trial: int, result: EpisodeResult, findings
     if trial not in run.results:
         return
     rec_msg, msg = run.results[trial]
-    mine = results_msg(trial, result)
+    # no times: replayed, they are the hubs' word (a lying hub's 1.7e308 s sums to inf, which no message
+    # carries); the world bounded them by what it measured, which the recording does not hold
+    mine = results_msg(trial, replace(result, step_times=[]))
     if (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches, mine.rounds) != (
             msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches, msg.rounds):
         raise Divergence(f"{rec_msg.topic} at log time {rec_msg.log_time} (trial {trial}): "
