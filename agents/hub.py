@@ -174,12 +174,12 @@ class Hub:
             cols = self._cols = self._book.columns(t)
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
-                cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            own = tuple(read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
-            self._rows = {1: own}
+                cols.all_hubs()  # it weighs peers' drones on every package: every hub's column, at once
+            own = (read_only(cols.p_of(self.hub - 1)[None, :]), read_only(cols.mu_of(self.hub - 1)[None, :]))
+            self._rows: dict[int, tuple[np.ndarray, np.ndarray]] = {1: own}
             blank = _BLANK.get(k)
             if blank is None:
-                blank = _BLANK[k] = tuple(read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
+                blank = _BLANK[k] = (read_only(np.zeros(k)), read_only(np.ones(k)), read_only(np.zeros((0, k))))
             self._unclaimed, self._no_pending = blank[:2], blank[2]
             self._task_ids = cols.ids
         return self._cols
@@ -209,16 +209,17 @@ class Hub:
             order, place = self._schedule.positions(t, 1)
             later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
             peer_idle = self._peer_idle.get(t, {})
-            rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
-            if rows:
-                pending_drones = np.array([d for d, _ in rows])
-                hubs = np.array([h - 1 for _, h in rows])
-                pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
+            peer_rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
+            if peer_rows:
+                pending_drones = np.array([d for d, _ in peer_rows])
+                peer_hubs = np.array([h - 1 for _, h in peer_rows])
+                pending = (cols.p[:, peer_hubs] * cols.in_range[:, peer_hubs]).T
         index = cols.index
         n = len(drones)
         rows = self._rows.get(n)
         if rows is None:  # shared by this tick's turns: read-only
-            rows = self._rows[n] = tuple(read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
+            one_p, one_travel = self._rows[1]
+            rows = self._rows[n] = (read_only(np.repeat(one_p, n, axis=0)), read_only(np.repeat(one_travel, n, axis=0)))
         p_rows, travel_rows = rows
         hubs = self._hub_columns.get(n)
         if hubs is None:
@@ -226,9 +227,10 @@ class Hub:
         if self._choice:
             current = np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones])
         else:  # the tick's first round: all idle
-            current = _ALL_IDLE.get(n)
-            if current is None:
-                current = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
+            all_idle = _ALL_IDLE.get(n)
+            if all_idle is None:
+                all_idle = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
+            current = all_idle
         return HubView(
             t=t,
             drones=np.array(drones),

@@ -19,7 +19,6 @@ from world.scenario import Scenario
 from world.tasks import Task
 from world.travel import Spread, prepared_cdf, prepared_success
 
-
 _SCALAR_UP_TO = 24
 
 
@@ -128,6 +127,10 @@ class Columns:
     def mu_of(self, h: int) -> np.ndarray:
         """(K,) column h of :attr:`mu`."""
         return self.packages.mu_of(h)
+
+    def all_hubs(self) -> None:
+        """Compute every hub's column of :attr:`p` at once (cheaper than one by one when all are read)."""
+        self.p  # noqa: B018 (a cached property: reading it computes it)
 
     def p_of(self, h: int) -> np.ndarray:
         """(K,) success probability of a drone of hub index h (0-based): column h of :attr:`p`."""

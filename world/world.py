@@ -110,7 +110,8 @@ class World:
         self._whole_minutes = whole_minutes
         lat = np.array([k.lat for k in tasks])
         lon = np.array([k.lon for k in tasks])
-        mu, visible = scenario.mean_travel(lat, lon, [k.cell for k in tasks]) if tasks else (np.zeros((0, scenario.n_hubs)),) * 2
+        mu, visible = (scenario.mean_travel(lat, lon, [k.cell for k in tasks])
+                       if tasks else (np.zeros((0, scenario.n_hubs)),) * 2)
         self._mu = mu.tolist()
         self.visible = visible.astype(bool)
         self._visible = self.visible.tolist()
@@ -178,7 +179,7 @@ class World:
         idle = self._idle_by_hub(t)
         visible = self._visible
         fresh, self._fresh = self._fresh, [[] for _ in range(n_hubs)]
-        attempted = [()] * n_hubs
+        attempted: list[tuple[int, ...]] = [()] * n_hubs
         if any(fresh):
             for h in range(n_hubs):
                 attempted[h] = tuple(sorted(k for g in self._told(h + 1, t - 1) for k in fresh[g - 1]))

@@ -3,7 +3,8 @@
 It makes a run id and a folder ``logs/<run>/`` (credentials readable by the owner only, the router's
 configuration with the ACL derived from the graph, each role's log), then starts the router and, all
 at once, the recorder, one process per hub (and, for a global-view policy, the fleet planner), and the
-world once the recorder is up, each with its own credentials; the recorder writes ``logs/<run>.mcap``. It learns what they do
+world once the recorder is up, each with its own credentials; the recorder writes ``logs/<run>.mcap``.
+It learns what they do
 on the bus itself, as the watcher role (``comms.bus.live``): each router's port from the router's
 admin space (asked over the router's local Unix socket), each role's start from its liveliness token,
 the world's progress from its commits and the results from the results it publishes; it reads no
@@ -34,6 +35,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -48,6 +50,9 @@ from comms.faults.injector import FaultInjector
 from comms.faults.plan import FaultPlan
 from comms.faults.proxy import FaultProxy
 from world.config import SimulationConfig
+
+if TYPE_CHECKING:
+    from comms.bus.live import LiveView
 
 STOP_TIMEOUT = 10.0
 RESULTS_GRACE = 5.0  # seconds to wait, once the world has exited, for results still on their way

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import queue
 
+import zenoh
+
 from agents import setup
 from comms.bus import wire
 from comms.bus.acl import PLANNER
@@ -18,9 +20,9 @@ from world.config import SimulationConfig
 from world.world import drone_hubs
 
 
-def main(conf: dict, run: str, config: SimulationConfig, stop, spare: int | None = None) -> int:
+def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, spare: int | None = None) -> int:
     node = Node(conf, wire.Keys(run), PLANNER, spare=spare, stop=stop)
-    inbox: queue.Queue[wire.Wire] = queue.Queue()
+    inbox: queue.Queue[tuple[str, wire.Wire]] = queue.Queue()
     n_hubs = config.depots
     hub_of = drone_hubs(config.drones, n_hubs)
     try:
@@ -36,7 +38,7 @@ def main(conf: dict, run: str, config: SimulationConfig, stop, spare: int | None
                 continue
             if isinstance(msg, wire.EpisodeStart):
                 trial, planner, planned, sensed = msg.trial, setup.planner(config, msg.trial), -1, {}
-            elif isinstance(msg, wire.Sensed) and msg.trial == trial:
+            elif isinstance(msg, wire.Sensed) and msg.trial == trial and planner is not None:
                 if not planned < msg.t <= planned + 2:  # lockstep: the next tick, or one early report
                     node.reject(key, f"sensed for tick {msg.t} after planning tick {planned}")
                     continue

@@ -279,6 +279,10 @@ class OutcomeMsg(Wire):
     time: float | None
 
 
+# (t, W, W*): a step's dispatched welfare and its optimum (world/optimum.py)
+StepWelfareMsg = tuple[NonNegative, Annotated[float, Field(ge=0.0)], Annotated[float, Field(gt=0.0)]]
+
+
 class ResultsMsg(Wire):
     """One trial's results, as the world accounts for them."""
 
@@ -295,7 +299,7 @@ class ResultsMsg(Wire):
     wall_time: Seconds
     gammas: tuple[Positive, ...] = ()  # gamma of the graph in force, per tick
     # (t, W, W*) per recorded planning step, when the configuration asks for it (poa; world/optimum.py)
-    welfare: tuple[tuple[NonNegative, Annotated[float, Field(ge=0.0)], Annotated[float, Field(gt=0.0)]], ...] | None = None
+    welfare: tuple[StepWelfareMsg, ...] | None = None
 
     @model_validator(mode="after")
     def _welfare_possible(self) -> ResultsMsg:

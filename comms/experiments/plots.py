@@ -113,7 +113,7 @@ def _efficiency_ratio(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
         ax = axes[0][col]
         for label, setting in panel.points():
             for policy in sweep.policies:
-                reference = [r["delivered"] for r in cells[(panel.name, label, policy, sweep.reference_graph)]]
+                reference = [r["delivered"] for r in cells[(panel.name, label, policy, sweep.full_communication)]]
                 gammas, ratios = [], []
                 for g in sweep.graphs_of(panel, setting):
                     cell_rows = cells[(panel.name, label, policy, g)]
@@ -146,7 +146,8 @@ def _ratio_to_first(fig: Figure, sweep: Sweep, table: list[Row]) -> None:
                         color=spec(policy).colour, marker="o", ms=4, capsize=3, ls="none", label=spec(policy).label)
             for xi, q in zip(x, ratios):
                 ax.annotate(f"{q.value:.3f}", (xi, q.value), xytext=(6, -3), textcoords="offset points", fontsize=7)
-        labels = [f"{v} (mean $\\gamma$ {view.cells[(panel.name, v, sweep.policies[0], g)][0].get('gamma_mean', 0):.1f})"
+        labels = [f"{v} (mean $\\gamma$ "
+                  f"{view.cells[(panel.name, v, sweep.policies[0], g)][0].get('gamma_mean', 0):.1f})"
                   for v, g in view.points(panel)]
         ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
         ax.set_xticks(range(len(labels)), labels, fontsize=8, rotation=35, ha="right", rotation_mode="anchor")
@@ -266,7 +267,8 @@ _LAYOUTS = {
     "efficiency-ratio": (_efficiency_ratio, lambda s: (6.5 * len(s.panels), 4.5)),
     "poa-vs-gamma": (_poa_vs_gamma, lambda s: (7.5 * len(s.panels), 5.0)),
     "ablation": (_ablation, lambda s: (3.6 * len(s.policies), 9.0)),
-    "of-optimum": (_of_optimum, lambda s: (max(4.5, 2.2 * max(len(s.points(p)) for p in s.panels)) * len(s.panels), 4.5)),
+    "of-optimum": (_of_optimum,
+                   lambda s: (max(4.5, 2.2 * max(len(s.points(p)) for p in s.panels)) * len(s.panels), 4.5)),
     "ratio-to-first": (_ratio_to_first, lambda s: (7.0 * len(s.panels), 4.5)),
 }
 

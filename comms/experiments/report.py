@@ -30,11 +30,13 @@ def _table(entries: list[dict[str, str]]) -> list[str]:
 def _run_line(meta: dict[str, Any]) -> str:
     d = meta["definition"]
     trials = d["quick"]["trials"] if meta["quick"] else d["trials"]
-    quick = (f" **Quick run** (`--quick`: horizon {d['quick']['horizon']}, arrivals until {d['quick']['arrivals_until']}),"
+    quick = (f" **Quick run** (`--quick`: horizon {d['quick']['horizon']},"
+             f" arrivals until {d['quick']['arrivals_until']}),"
              " not the paper's protocol." if meta["quick"] else "")
     return (f"{trials} trials per cell, seed {d['seed']}; {meta['cells']} cells, {meta['configurations']} distinct "
             f"configurations, {meta['rows']} rows in `{meta['csv']}`. Last `mrta sweep`: {meta['run']} configurations "
-            f"run, {meta['cached']} from the cache, {meta['wall_time_s']:.0f} s wall time on {meta['cpus']} cores.{quick}")
+            f"run, {meta['cached']} from the cache,"
+            f" {meta['wall_time_s']:.0f} s wall time on {meta['cpus']} cores.{quick}")
 
 
 def _ablation_sections(sweep, full: list[dict[str, Any]]) -> list[str]:
@@ -75,10 +77,12 @@ def _of_optimum_table(entries: list[dict[str, Any]]) -> list[str]:
     return _table([{
         "ties": e["ties"], "panel": e["panel"], "value": e["value"], "policy": registry.label(e["policy"]),
         "graph": e["graph"], "trials": str(e["trials"]),
-        "delivered / optimum": f"{e['fraction_mean']:.3f} [{e['fraction_ci95_low']:.3f}, {e['fraction_ci95_high']:.3f}]",
+        "delivered / optimum": (f"{e['fraction_mean']:.3f} [{e['fraction_ci95_low']:.3f}, "
+                                f"{e['fraction_ci95_high']:.3f}]"),
         "delivered / bound": (f"{e['fraction_of_bound_mean']:.3f} [{e['fraction_of_bound_ci95_low']:.3f}, "
                               f"{e['fraction_of_bound_ci95_high']:.3f}]"),
-        "delivered": f"{e['delivered_mean']:.1f}", "optimum (bound)": f"{e['optimum_mean']:.1f} ({e['bound_mean']:.1f})",
+        "delivered": f"{e['delivered_mean']:.1f}",
+        "optimum (bound)": f"{e['optimum_mean']:.1f} ({e['bound_mean']:.1f})",
         "proven": f"{e['proven_fraction']:.0%}", "solve time": f"{e['solve_time_mean_s']:.2f} s",
     } for e in entries])
 
@@ -86,7 +90,7 @@ def _of_optimum_table(entries: list[dict[str, Any]]) -> list[str]:
 def _poa_table(sweep: Sweep, table: list[dict[str, Any]]) -> list[str]:
     """Per graph and policy: W / W* over every recorded step of every trial, beside the bound."""
     entries = []
-    for (_, value, policy, graph), cell_rows in stats.by_cell(table).items():
+    for (_, _value, policy, graph), cell_rows in stats.by_cell(table).items():
         measured = [r for r in cell_rows if r["poa_steps"] > 0]
         if not measured:
             continue
@@ -122,14 +126,17 @@ def write_report(folder: Path) -> Written:
         table = rows.under_rule(full, sweep.ties[0])
         figure = os.path.relpath(where / meta["figures"][0], folder)
         rules = (f" Figure and tables below: tie rule `{sweep.ties[0]}`; the claims are judged under each of "
-                 f"{', '.join(f'`{t}`' for t in sweep.ties)}." if len(sweep.ties) > 1 else f" Tie rule `{sweep.ties[0]}`.")
-        sections += [f"## {sweep.name}: {sweep.title}", "", _run_line(meta) + rules, "", f"![{sweep.name}]({figure})", ""]
+                 f"{', '.join(f'`{t}`' for t in sweep.ties)}." if len(sweep.ties) > 1
+                 else f" Tie rule `{sweep.ties[0]}`.")
+        sections += [f"## {sweep.name}: {sweep.title}", "", _run_line(meta) + rules, "",
+                     f"![{sweep.name}]({figure})", ""]
         entries = of_optimum(sweep, full)
         optimum += entries
         if entries:
             sections += [
                 "### Packages delivered as a fraction of the clairvoyant optimum (per trial, mean [95% CI])", "",
-                f"The optimum of each trial's world (world/clairvoyant.py, CP-SAT, {sweep.clairvoyant_time_limit_s:g} s "
+                "The optimum of each trial's world (world/clairvoyant.py, CP-SAT, "
+                f"{sweep.clairvoyant_time_limit_s:g} s "
                 "per trial): the most packages a fleet knowing every package and every flight time in advance could "
                 "deliver, on the same seeds as the policies, so each trial's ratio is paired. 'optimum': the best plan "
                 "found; 'bound': its proven upper bound, equal on the proven trials; delivered / bound is at most 1 "
@@ -155,19 +162,20 @@ def write_report(folder: Path) -> Written:
         if sweep.figure == "late-boxes":
             entries = claims.paired_against_first_graph(sweep, table)
             for panel in sweep.panels:
-                sections += [f"### {panel.title}: fraction late minus under the first graph, paired (mean [95% CI])", ""]
+                sections += [f"### {panel.title}: fraction late minus under the first graph"
+                             f", paired (mean [95% CI])", ""]
                 sections += _table([e for e in entries if e["panel"] == panel.title])
     counts = {h: sum(c.holds == h for c in judged) for h in ("yes", "partly", "no")}
     claim_rows = [{"#": str(i), "sweep": c.figure, "ties": c.ties, "claim (the paper's words)": c.claim,
                    "how judged": c.rule, "measured": c.measured, "holds": c.holds} for i, c in enumerate(judged, 1)]
-    rules = list(dict.fromkeys(c.ties for c in judged))
+    tie_rules = list(dict.fromkeys(c.ties for c in judged))
     verdicts: dict[tuple[str, str], dict[str, str]] = {}
     for c in judged:
         verdicts.setdefault((c.figure, c.claim), {"sweep": c.figure, "claim": c.claim})[c.ties] = c.holds
-    by_rule = [v | {"changes with the rule": "yes" if len({v.get(r) for r in rules}) > 1 else ""}
+    by_rule = [v | {"changes with the rule": "yes" if len({v.get(r) for r in tie_rules}) > 1 else ""}
                for v in verdicts.values()]
     per_rule = ", ".join(f"`{r}` {sum(c.holds == 'yes' for c in judged if c.ties == r)} of "
-                         f"{sum(c.ties == r for c in judged)}" for r in rules)
+                         f"{sum(c.ties == r for c in judged)}" for r in tie_rules)
     text = "\n".join([
         "# The paper's claims, measured", "",
         f"{len(judged)} claims: {counts['yes']} hold, {counts['partly']} partly, {counts['no']} do not. "

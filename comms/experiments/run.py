@@ -83,6 +83,13 @@ class Batch:
     def cached(self) -> list[dict[str, Any]] | None:
         return self.cache.get(self.description, self.config.trials)
 
+    def stored(self) -> list[dict[str, Any]]:
+        """The cached records, which must be there (once every batch has run)."""
+        records = self.cached()
+        if records is None:
+            raise RuntimeError(f"the cache lost the trials of {self.description}")
+        return records
+
 
 def episodes(cache: Cache, config: SimulationConfig) -> Batch:
     return Batch(cache, config.model_dump(mode="json"), config)
@@ -164,7 +171,8 @@ def run_sweep(sweep: Sweep, out: Path, *, quick: bool = False, workers: int | No
         try:
             import ortools  # noqa: F401
         except ImportError:
-            raise SweepError(f"sweep {sweep.name}: clairvoyant = true needs OR-Tools: pip install -e '.[optimum]'") from None
+            raise SweepError(f"sweep {sweep.name}: clairvoyant = true needs OR-Tools: "
+                             "pip install -e '.[optimum]'") from None
     executor = executor or LocalPool(workers)
     out.mkdir(parents=True, exist_ok=True)
     all_cells = cells(sweep, quick)
@@ -201,9 +209,9 @@ def run_sweep(sweep: Sweep, out: Path, *, quick: bool = False, workers: int | No
         return outcome(previous["rows"])
     table = []
     for cell in all_cells:
-        solved = optimum_of[cell.key].cached() if sweep.clairvoyant else None
+        solved = optimum_of[cell.key].stored() if sweep.clairvoyant else None
         table += [rows.row(sweep.name, cell, trial, record, solved[trial] if solved else None)
-                  for trial, record in enumerate(batches[cell.key].cached())]
+                  for trial, record in enumerate(batches[cell.key].stored())]
     rows.write_csv(csv_path, table)
     # imported here: matplotlib costs a second, which neither an up-to-date sweep nor a worker needs
     from comms.experiments import plots

@@ -106,6 +106,7 @@ def of_optimum(cell_rows: list[Row]) -> OfOptimum | None:
     fraction = _mean_ci([r["delivered"] / r["optimum"] for r in solved])
     of_bound = _mean_ci([r["delivered"] / r["optimum_bound"] for r in solved])
     return OfOptimum(len(solved), float(np.mean([r["delivered"] for r in solved])),
-                     float(np.mean([r["optimum"] for r in solved])), float(np.mean([r["optimum_bound"] for r in solved])),
+                     float(np.mean([r["optimum"] for r in solved])),
+                     float(np.mean([r["optimum_bound"] for r in solved])),
                      float(np.mean([r["optimum_proven"] is True for r in solved])),
                      float(np.mean([r["optimum_solve_time_s"] for r in solved])), *fraction, *of_bound)

@@ -32,7 +32,7 @@ class FaultInjector:
         self._spares: dict[int, tuple[str, int]] = {}  # id of a fault -> the role and number of its spare
         recorders = 0
         for f in sorted(plan.faults, key=lambda f: f.at):
-            if f.kind == "kill-hub" and f.until is not None:
+            if f.kind == "kill-hub" and f.until is not None and f.hub is not None:  # a hub kind has a hub
                 self._spare(f, acl.hub_role(f.hub), list(self.d.commands[acl.hub_role(f.hub)]))
             elif f.kind == "restart-recorder":
                 recorders += 1
@@ -85,12 +85,11 @@ class FaultInjector:
 
     def _do(self, f, tick: int) -> None:
         d = self.d
-        role = acl.hub_role(f.hub) if f.hub else None
         self._note(f"{f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
         if f.kind == "kill-hub":
-            d.processes[role].popen.kill()
+            d.processes[acl.hub_role(f.hub)].popen.kill()
         elif f.kind == "stall-hub":
-            d.processes[role].popen.send_signal(signal.SIGSTOP)
+            d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGSTOP)
         elif f.kind == "restart-router":
             d.restart_router()
         elif f.kind == "restart-recorder":
