@@ -147,7 +147,7 @@ def test_simulate_and_compare_on_a_cluster_give_the_local_results(cluster, comma
 
     def untimed(value):
         if isinstance(value, dict):
-            return {k: untimed(v) for k, v in value.items() if "time" not in k}
+            return {k: untimed(v) for k, v in value.items() if "time" not in k and not k.endswith("_per_s")}
         return value
 
     assert untimed(json.loads(remote.stdout)) == untimed(json.loads(local.stdout))
