@@ -133,9 +133,13 @@ class Hub:
     def on_commit(self, commit: Commit) -> None:
         """The tick is over: its peers' proposals are read no more (the next report says which
         packages the world dispatched drones to)."""
-        self._peer_proposals.pop(commit.t, None)
-        self._peer_idle.pop(commit.t, None)
-        self.committed = max(self.committed, commit.t)
+        t = commit.t
+        if self._peer_proposals:
+            self._peer_proposals.pop(t, None)
+        if self._peer_idle:
+            self._peer_idle.pop(t, None)
+        if t > self.committed:
+            self.committed = t
 
     def excuse(self, t: int, absent) -> None:
         """Hubs that will not propose again this tick: no turn waits for them, none reads them."""
@@ -162,7 +166,7 @@ class Hub:
         and (for a policy that plans for peers) the observed hubs' statuses."""
         if self.t != t:
             return False
-        if not self._can_plan(t):
+        if not self.can_plan(t):
             return True  # its proposal is empty whatever the others chose: no need to wait for them
         if self.policy.plans_for_peers and not (self.observed - self._absent) <= set(self._peer_idle.get(t, {})):
             return False
@@ -184,7 +188,7 @@ class Hub:
             self._task_ids = cols.ids
         return self._cols
 
-    def _can_plan(self, t: int) -> bool:
+    def can_plan(self, t: int) -> bool:
         """Whether this hub has an idle drone and an available package this tick."""
         if self._plannable is None:
             self._plannable = bool(self._idle) and self._book.available(t)
@@ -250,7 +254,7 @@ class Hub:
         the wall time the planning took."""
         started = time.perf_counter()
         self.last_round = r
-        if not self._can_plan(t):
+        if not self.can_plan(t):
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._columns(t)
         drones = self._schedule.drone_order(t, r, self._idle)

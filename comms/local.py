@@ -39,17 +39,25 @@ class HubsInProcess:
         self._by_period = [{h: [hubs[g] for g in sorted(self._comm.observers(h, k))] for h in self._comm.hubs}
                            for k in range(len(self._comm.periods))]
         self._observers = self._by_period[0]
+        self._quiet = False  # this tick: no hub can plan
 
     def send_reports(self, reports: list[TickReport]) -> None:
         if self._comm.scheduled:
             self._observers = self._by_period[self._comm.period(reports[0].t)]
+        quiet = True
         for report in reports:
-            status = self._hubs[report.hub].on_report(report)
+            hub = self._hubs[report.hub]
+            status = hub.on_report(report)
             if status is not None:
-                for hub in self._observers[status.hub]:
-                    hub.on_status(status)
+                for observer in self._observers[status.hub]:
+                    observer.on_status(status)
+            if quiet and report.idle and hub.can_plan(report.t):
+                quiet = False
+        self._quiet = quiet
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
+        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, none is delivered
+            return {h: hub.take_turn(t, r) for h, hub in self._hubs.items()}
         heard = {}
         for phase in self._schedule.phases(t, r):
             for proposal in [self._hubs[h].take_turn(t, r) for h in phase]:

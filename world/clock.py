@@ -61,10 +61,13 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
             nonlocal planning, proposals
             if r > 1:
                 transport.next_round(t, r)
-            before = {h: p.choices for h, p in proposals.items()}
-            proposals = transport.proposals(t, r)
-            planning += sum(p.planning_s for p in proposals.values())
-            return any(p.choices != before.get(h, ()) for h, p in proposals.items())
+            before, proposals = proposals, transport.proposals(t, r)
+            changed = False
+            for h, p in proposals.items():
+                planning += p.planning_s
+                if not changed and p.choices != (before[h].choices if h in before else ()):
+                    changed = True
+            return changed
 
         rounds = settle(round_, max_rounds)
         idle = world.idle_drones(t) if welfare is not None else ()
@@ -74,7 +77,7 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         if welfare is not None:
             welfare.record(t, idle, {d: world.flights[d].task for d in idle
                                      if d in world.flights and world.flights[d].depart == t})
-        transport.commit(Commit(t=t, rounds=rounds))
+        transport.commit(Commit(t, rounds))
         if world.has_active_packages(t):
             step_times.append(planning)
             if any(report.idle for report in reports):

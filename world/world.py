@@ -172,12 +172,15 @@ class World:
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
         n_hubs = self.n_hubs
+        idle = self._idle_by_hub(t)
+        fresh = self._fresh
+        if not (new or arrivals or any(fresh)):  # most ticks: only the idle drones to tell
+            return [TickReport(t, h + 1, (), (), idle[h]) for h in range(n_hubs)]
         per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(n_hubs)]
         for a in arrivals:
             per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
-        idle = self._idle_by_hub(t)
         visible = self._visible
-        fresh, self._fresh = self._fresh, [[] for _ in range(n_hubs)]
+        self._fresh = [[] for _ in range(n_hubs)]
         attempted = [()] * n_hubs
         if any(fresh):
             for h in range(n_hubs):
