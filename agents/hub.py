@@ -179,8 +179,7 @@ class Hub:
             k = len(cols.tasks)
             if self.policy.plans_for_peers:
                 cols.p  # it weighs peers' drones on every package: every hub's column, at once
-            own = tuple(read_only(a[None, :]) for a in (cols.p_of(self.hub - 1), cols.mu_of(self.hub - 1)))
-            self._rows = {1: own}
+            self._rows = {1: read_only(cols.p_of(self.hub - 1)[None, :])}
             blank = _BLANK.get(k)
             if blank is None:
                 blank = _BLANK[k] = tuple(read_only(a) for a in (np.zeros(k), np.ones(k), np.zeros((0, k))))
@@ -220,10 +219,9 @@ class Hub:
                 pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
         index = cols.index
         n = len(drones)
-        rows = self._rows.get(n)
-        if rows is None:  # shared by this tick's turns: read-only
-            rows = self._rows[n] = tuple(read_only(np.repeat(a, n, axis=0)) for a in self._rows[1])
-        p_rows, travel_rows = rows
+        p_rows = self._rows.get(n)
+        if p_rows is None:  # shared by this tick's turns: read-only
+            p_rows = self._rows[n] = read_only(np.repeat(self._rows[1], n, axis=0))
         hubs = self._hub_columns.get(n)
         if hubs is None:
             hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
@@ -240,7 +238,7 @@ class Hub:
             tasks=cols.tasks,
             starts=cols.starts,
             deadlines=cols.deadlines,
-            travel=travel_rows,
+            travel=cols.travel(self.hub - 1, n),
             p=p_rows,
             current=current,
             claim_best=claim_best,

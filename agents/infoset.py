@@ -10,7 +10,8 @@ reference code: Hungarian and SCoBA) evaluates p at the absolute deadline, F(dea
 
 from __future__ import annotations
 
-import functools
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -21,6 +22,26 @@ from world.travel import Spread, prepared_cdf, prepared_success
 
 
 _SCALAR_UP_TO = 24
+T = TypeVar("T")
+
+
+class lazy(Generic[T]):
+    """``functools.cached_property`` without its lock (Python 3.11 takes one on every first read,
+    which costs more than making a small array): these objects are read by one thread."""
+
+    def __init__(self, make: Callable[[Any], T]) -> None:
+        self._make = make
+        self._name = make.__name__
+        self.__doc__ = make.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._name = name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> T:
+        if obj is None:
+            return self  # type: ignore[return-value]
+        value = obj.__dict__[self._name] = self._make(obj)
+        return value
 
 
 def read_only(a: np.ndarray) -> np.ndarray:
@@ -39,44 +60,48 @@ class Packages:
         self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
         self.index = dict(zip(ids, range(len(ids))))  # package number -> column
-        self._mu_of: dict[int, np.ndarray] = {}
+        self._travel: dict[tuple[int, int], np.ndarray] = {}
 
-    @functools.cached_property
+    @lazy
     def tasks(self) -> np.ndarray:
         return read_only(np.array(self.ids, dtype=int))
 
-    @functools.cached_property
+    @lazy
     def starts(self) -> np.ndarray:
         return read_only(np.array([r[0] for r in self.rows], dtype=float))
 
-    @functools.cached_property
+    @lazy
     def deadlines(self) -> np.ndarray:
         return read_only(np.array([r[1] for r in self.rows], dtype=float))
 
     def _matrix(self, field: int, dtype) -> np.ndarray:
         return read_only(np.array([r[field] for r in self.rows], dtype=dtype).reshape(-1, self._h))
 
-    @functools.cached_property
+    @lazy
     def mu(self) -> np.ndarray:
         return self._matrix(2, float)
 
-    @functools.cached_property
+    @lazy
     def inv(self) -> np.ndarray:
         return self._matrix(3, float)
 
-    @functools.cached_property
+    @lazy
     def in_range(self) -> np.ndarray:
         return self._matrix(4, bool)
 
-    def mu_of(self, h: int) -> np.ndarray:
-        column = self._mu_of.get(h)
-        if column is None:
-            if "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
-                column = self.mu[:, h]
+    def travel(self, h: int, n: int) -> np.ndarray:
+        """(n, K) read-only: n rows of column h of :attr:`mu` (what does not change while the packages
+        stay the same is made once for all the turns that read it)."""
+        rows = self._travel.get((h, n))
+        if rows is None:
+            if n > 1:
+                rows = read_only(np.repeat(self.travel(h, 1), n, axis=0))
+            elif "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
+                rows = read_only(self.mu[None, :, h])
             else:
-                column = read_only(np.array([r[2][h] for r in self.rows], dtype=float))
-            self._mu_of[h] = column
-        return column
+                rows = read_only(np.array([[r[2][h] for r in self.rows]], dtype=float))
+            self._travel[(h, n)] = rows
+        return rows
 
 
 class Columns:
@@ -91,43 +116,43 @@ class Columns:
         self._rows = packages.rows
         self._columns: dict[int, np.ndarray] = {}
 
-    @functools.cached_property
+    @lazy
     def tasks(self) -> np.ndarray:
         """(K,) package numbers."""
         return self.packages.tasks
 
-    @functools.cached_property
+    @lazy
     def starts(self) -> np.ndarray:
         """(K,) window starts."""
         return self.packages.starts
 
-    @functools.cached_property
+    @lazy
     def deadlines(self) -> np.ndarray:
         """(K,) window ends."""
         return self.packages.deadlines
 
-    @functools.cached_property
+    @lazy
     def mu(self) -> np.ndarray:
         """(K, H) mean travel time from each hub, minutes (inf: unreachable)."""
         return self.packages.mu
 
-    @functools.cached_property
+    @lazy
     def _inv(self) -> np.ndarray:
         return self.packages.inv
 
-    @functools.cached_property
+    @lazy
     def in_range(self) -> np.ndarray:
         """(K, H) whether each hub senses each package."""
         return self.packages.in_range
 
-    @functools.cached_property
+    @lazy
     def p(self) -> np.ndarray:
         """(K, H) success probability of a drone of each hub."""
         return prepared_cdf(self.deadlines[:, None] - self.now, self.mu, self._inv)
 
-    def mu_of(self, h: int) -> np.ndarray:
-        """(K,) column h of :attr:`mu`."""
-        return self.packages.mu_of(h)
+    def travel(self, h: int, n: int) -> np.ndarray:
+        """(n, K) n rows of column h of :attr:`mu`."""
+        return self.packages.travel(h, n)
 
     def p_of(self, h: int) -> np.ndarray:
         """(K,) success probability of a drone of hub index h (0-based): column h of :attr:`p`."""
