@@ -53,26 +53,19 @@ def read_only(a: np.ndarray) -> np.ndarray:
 class Packages:
     """The available packages in the tie rule's order of preference (by number under ``index``), with
     what does not depend on the time: kept from step to step while they stay the same (so read-only).
-    Arrays are made when first read: a small hub's turn reads only a few of them."""
+    Arrays other than those every view reads are made when first read: a small hub's turn reads only a
+    few of them."""
 
     def __init__(self, ids: list[int], rows: list[tuple], n_hubs: int) -> None:
         self.ids = ids  # package numbers, in order
         self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
         self.index = dict(zip(ids, range(len(ids))))  # package number -> column
+        # what every turn's view reads
+        self.tasks = read_only(np.array(ids, dtype=int))
+        self.starts = read_only(np.array([r[0] for r in rows], dtype=float))
+        self.deadlines = read_only(np.array([r[1] for r in rows], dtype=float))
         self._travel: dict[tuple[int, int], np.ndarray] = {}
-
-    @lazy
-    def tasks(self) -> np.ndarray:
-        return read_only(np.array(self.ids, dtype=int))
-
-    @lazy
-    def starts(self) -> np.ndarray:
-        return read_only(np.array([r[0] for r in self.rows], dtype=float))
-
-    @lazy
-    def deadlines(self) -> np.ndarray:
-        return read_only(np.array([r[1] for r in self.rows], dtype=float))
 
     def _matrix(self, field: int, dtype) -> np.ndarray:
         return read_only(np.array([r[field] for r in self.rows], dtype=dtype).reshape(-1, self._h))
@@ -115,21 +108,9 @@ class Columns:
         self.index = packages.index
         self._rows = packages.rows
         self._columns: dict[int, np.ndarray] = {}
-
-    @lazy
-    def tasks(self) -> np.ndarray:
-        """(K,) package numbers."""
-        return self.packages.tasks
-
-    @lazy
-    def starts(self) -> np.ndarray:
-        """(K,) window starts."""
-        return self.packages.starts
-
-    @lazy
-    def deadlines(self) -> np.ndarray:
-        """(K,) window ends."""
-        return self.packages.deadlines
+        self.tasks = packages.tasks  # (K,) package numbers
+        self.starts = packages.starts  # (K,) window starts
+        self.deadlines = packages.deadlines  # (K,) window ends
 
     @lazy
     def mu(self) -> np.ndarray:

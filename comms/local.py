@@ -57,7 +57,7 @@ class HubsInProcess:
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         if self._quiet:  # no hub has an idle drone and a package: every turn is empty, none is delivered
-            return {h: hub.take_turn(t, r) for h, hub in self._hubs.items()}
+            return {h: self._deliver(hub.take_turn(t, r)) for h, hub in self._hubs.items()}
         heard = {}
         for phase in self._schedule.phases(t, r):
             for proposal in [self._hubs[h].take_turn(t, r) for h in phase]:
