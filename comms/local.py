@@ -119,6 +119,11 @@ class Episode:
         return make_policy(self.config)
 
     def hubs(self) -> dict[int, Hub]:
+        # The hubs of this process share the scenario's travel rows, a pure function of a package's
+        # location (the same bits computed one by one, tested): made for the episode's packages in one
+        # call, not in one small call per tick as packages are sensed. Nothing is known earlier by it.
+        setup.scenario(self.config).travel_rows([(k.lat, k.lon, k.cell) for k in self.world.tasks],
+                                                self.config.planner)
         return {h: setup.hub(self.config, self.trial, h, graph=self.graph, policy=self.policy, turns=self.schedule)
                 for h in self.graph.hubs}
 
