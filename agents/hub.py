@@ -79,8 +79,8 @@ class Hub:
             self.observed = self._comm.observed(self.hub, self._period)
             self._peers = tuple(sorted(self.observed))
         self._idle = report.idle
-        for book in (self._peer_idle, self._peer_proposals):
-            if book:
+        if self._peer_idle or self._peer_proposals:
+            for book in (self._peer_idle, self._peer_proposals):
                 for stale in [t for t in book if t < report.t]:
                     del book[stale]
         self._choice = {}
@@ -105,7 +105,7 @@ class Hub:
     def _impossible(self, hub: int, t: int, drones) -> str | None:
         """Why a peer's message cannot be what that peer may say now (None: it can)."""
         fleet = self._fleets.get(hub)
-        if fleet is None or hub not in self.observed_at(t):
+        if fleet is None or hub not in (self.observed if t == self.t else self.observed_at(t)):
             return f"hub {hub} is not observed by hub {self.hub} at tick {t}"
         if not self.t <= t <= self.t + 1:
             return f"hub {hub}'s message for tick {t} during tick {self.t}"
@@ -177,8 +177,6 @@ class Hub:
         if self._cols is None:
             cols = self._cols = self._book.columns(t)
             k = len(cols.tasks)
-            if self.policy.plans_for_peers:
-                cols.p  # it weighs peers' drones on every package: every hub's column, at once
             self._rows = {1: read_only(cols.p_of(self.hub - 1)[None, :])}
             blank = _BLANK.get(k)
             if blank is None:
@@ -215,8 +213,7 @@ class Hub:
             rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
             if rows:
                 pending_drones = np.array([d for d, _ in rows])
-                hubs = np.array([h - 1 for _, h in rows])
-                pending = (cols.p[:, hubs] * cols.in_range[:, hubs]).T
+                pending = cols.weighed([h - 1 for _, h in rows])
         index = cols.index
         n = len(drones)
         p_rows = self._rows.get(n)
@@ -231,21 +228,9 @@ class Hub:
             current = _ALL_IDLE.get(n)
             if current is None:
                 current = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
-        return HubView(
-            t=t,
-            drones=np.array(drones),
-            hubs=hubs,
-            tasks=cols.tasks,
-            starts=cols.starts,
-            deadlines=cols.deadlines,
-            travel=cols.travel(self.hub - 1, n),
-            p=p_rows,
-            current=current,
-            claim_best=claim_best,
-            claim_fail=claim_fail,
-            pending_drones=pending_drones,
-            pending=pending,
-        )
+        # positional: half the cost of keywords, in the fields' order
+        return HubView(t, np.array(drones), hubs, cols.tasks, cols.starts, cols.deadlines, cols.travel(self.hub - 1, n),
+                       p_rows, current, claim_best, claim_fail, pending_drones, pending)
 
     def take_turn(self, t: int, r: int) -> Proposal:
         """This hub's turn in round r: its idle drones respond; returns the proposal to publish, with

@@ -46,7 +46,7 @@ class lazy(Generic[T]):
 
 def read_only(a: np.ndarray) -> np.ndarray:
     """``a``, no longer writeable (arrays shared between turns or steps)."""
-    a.flags.writeable = False
+    a.setflags(write=False)  # half the cost of setting a.flags.writeable
     return a
 
 
@@ -149,6 +149,14 @@ class Columns:
             self._columns[h] = column
         return column
 
+    def weighed(self, hubs: list[int]) -> np.ndarray:
+        """(len(hubs), K) the success probability of a drone of each hub index (0-based), 0 where that
+        hub does not sense the package."""
+        if "p" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
+            return (self.p[:, hubs] * self.in_range[:, hubs]).T
+        rows = {h: [p if r[4][h] else 0.0 for p, r in zip(self.p_of(h).tolist(), self._rows)] for h in set(hubs)}
+        return np.array([rows[h] for h in hubs], dtype=float).reshape(len(hubs), len(self.ids))
+
     def p_at(self, c: int, h: int) -> float:
         """Entry (c, h) of :attr:`p`."""
         if "p" in self.__dict__:
@@ -216,7 +224,7 @@ class TaskBook:
             ids = sorted(self._rows)
             self._sorted = Packages(ids, [self._rows[k] for k in ids], self._scenario.n_hubs)
         packages = self._sorted
-        order = self._ties.order(t, packages.ids, [r[1] for r in packages.rows])
+        order = self._ties.order(t, packages.ids, packages.deadlines)
         if order is not None:
             packages = Packages([packages.ids[i] for i in order], [packages.rows[i] for i in order],
                                 self._scenario.n_hubs)

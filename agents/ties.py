@@ -18,6 +18,7 @@ objective, :mod:`agents.hungarian`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +32,7 @@ class TieRule:
     rule: Ties = "index"
     key: int = 0  # the episode's tie stream (used by ``random`` only)
 
-    def order(self, t: int, tasks: list[int], deadlines: list[float]) -> list[int] | None:
+    def order(self, t: int, tasks: list[int], deadlines: Sequence[float] | np.ndarray) -> list[int] | None:
         """The permutation that lists packages (given sorted by number) in order of preference, or
         None when that is their order already (``index``)."""
         if self.rule == "index" or len(tasks) < 2:
