@@ -152,10 +152,12 @@ class Columns:
     def weighed(self, hubs: list[int]) -> np.ndarray:
         """(len(hubs), K) the success probability of a drone of each hub index (0-based), 0 where that
         hub does not sense the package."""
-        if "p" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
+        place = {h: i for i, h in enumerate(dict.fromkeys(hubs))}  # one row per hub, copied per drone
+        if "p" in self.__dict__ or len(place) * len(self.ids) > _SCALAR_UP_TO:
             return (self.p[:, hubs] * self.in_range[:, hubs]).T
-        rows = {h: [p if r[4][h] else 0.0 for p, r in zip(self.p_of(h).tolist(), self._rows)] for h in set(hubs)}
-        return np.array([rows[h] for h in hubs], dtype=float).reshape(len(hubs), len(self.ids))
+        table = np.array([[p if r[4][h] else 0.0 for p, r in zip(self.p_of(h).tolist(), self._rows)] for h in place],
+                         dtype=float).reshape(len(place), len(self.ids))
+        return table[[place[h] for h in hubs]]
 
     def p_at(self, c: int, h: int) -> float:
         """Entry (c, h) of :attr:`p`."""
