@@ -56,7 +56,7 @@ class HubsInProcess:
         self._quiet = quiet
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, none is delivered
+        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, no order of turns matters
             return {h: self._deliver(hub.take_turn(t, r)) for h, hub in self._hubs.items()}
         heard = {}
         for phase in self._schedule.phases(t, r):
@@ -120,7 +120,7 @@ class Episode:
 
     def hubs(self) -> dict[int, Hub]:
         # The hubs of this process share the scenario's travel rows, a pure function of a package's
-        # location (the same bits computed one by one, tested): made for the episode's packages in one
+        # location (the same bits as one by one: tests/agents/test_infoset.py): made for the episode's packages in one
         # call, not in one small call per tick as packages are sensed. Nothing is known earlier by it.
         setup.scenario(self.config).travel_rows([(k.lat, k.lon, k.cell) for k in self.world.tasks],
                                                 self.config.planner)

@@ -1,0 +1,62 @@
+"""The information set's arrays: the paths for a few packages (numbers one by one) and for many (one
+numpy call) give the same bits, so which one runs never changes an outcome."""
+
+import numpy as np
+import pytest
+
+from agents import setup
+from agents.infoset import Columns, Packages, TaskBook
+from agents.registry import load_config
+from world.travel import Spread
+
+
+def _books(depots: int, drones: int, trial: int) -> list[TaskBook]:
+    """Every hub's book with the packages it senses in one trial, all known at once."""
+    config = load_config(depots=depots, drones=drones)
+    scenario = setup.scenario(config)
+    world = setup.world(config, trial)
+    books = []
+    for h in range(scenario.n_hubs):
+        book = TaskBook(scenario, Spread.STD)
+        book.add([k for k in world.tasks if world.visible[k.id, h]])
+        books.append(book)
+    return books
+
+
+@pytest.mark.parametrize("depots, drones, trial", [(5, 15, 0), (5, 15, 1), (10, 100, 0)])
+def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial):
+    compared = 0
+    for book in _books(depots, drones, trial):
+        for t in (0, 20, 60, 95):
+            if not book.available(t):
+                continue
+            cols = book.columns(t)
+            alone = Packages(cols.ids, cols.packages.rows, depots)  # no matrix read from it
+            for h in range(depots):
+                for n in (1, 3):
+                    assert alone.travel(h, n).tobytes() == np.repeat(cols.mu[None, :, h], n, 0).tobytes()
+            matrix = Columns(cols.now, cols.packages)
+            matrix.p  # every hub's column at once: the array path everywhere below
+            hubs = list(range(depots))
+            for h in hubs:
+                assert cols.p_of(h).tobytes() == matrix.p_of(h).tobytes()
+            for peers in ([0], [1, 1, 2], [2, 0, 2]):  # a drone per entry: its hub's row
+                if len(set(peers)) * len(cols.ids) <= 24:
+                    compared += 1
+                fresh = Columns(cols.now, cols.packages)
+                assert fresh.weighed(peers).tobytes() == np.ascontiguousarray(matrix.weighed(peers)).tobytes()
+    assert compared > 5  # the one-by-one path of weighed ran
+
+
+def test_travel_rows_made_at_once_are_those_made_one_by_one():
+    """What lets the in-process runner make an episode's rows in one call (comms.local.Episode.hubs)."""
+    config = load_config()
+    scenario = setup.scenario(config)
+    for trial in range(5):
+        locations = [(k.lat, k.lon, k.cell) for k in setup.world(config, trial).tasks]
+        scenario._rows.clear()
+        at_once = scenario.travel_rows(locations, config.planner)
+        scenario._rows.clear()
+        one_by_one = [scenario.travel_rows([loc], config.planner)[0] for loc in locations]
+        assert repr(at_once) == repr(one_by_one)
+    scenario._rows.clear()
