@@ -56,7 +56,7 @@ class HubsInProcess:
         self._quiet = quiet
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, no order of turns matters
+        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, in any order
             return {h: self._deliver(hub.take_turn(t, r)) for h, hub in self._hubs.items()}
         heard = {}
         for phase in self._schedule.phases(t, r):
@@ -120,8 +120,9 @@ class Episode:
 
     def hubs(self) -> dict[int, Hub]:
         # The hubs of this process share the scenario's travel rows, a pure function of a package's
-        # location (the same bits as one by one: tests/agents/test_infoset.py): made for the episode's packages in one
-        # call, not in one small call per tick as packages are sensed. Nothing is known earlier by it.
+        # location (the same bits as one by one: tests/agents/test_infoset.py): made for the episode's
+        # packages in one call, not in a small call per tick as they are sensed. No hub learns anything
+        # earlier by it.
         setup.scenario(self.config).travel_rows([(k.lat, k.lon, k.cell) for k in self.world.tasks],
                                                 self.config.planner)
         return {h: setup.hub(self.config, self.trial, h, graph=self.graph, policy=self.policy, turns=self.schedule)
