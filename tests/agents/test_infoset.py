@@ -36,7 +36,7 @@ def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial)
                 for n in (1, 3):
                     assert alone.travel(h, n).tobytes() == np.repeat(cols.mu[None, :, h], n, 0).tobytes()
             matrix = Columns(cols.now, cols.packages)
-            matrix.p  # every hub's column at once: the array path everywhere below
+            assert matrix.p.shape == (len(cols.ids), depots)  # every column at once: the array path below
             hubs = list(range(depots))
             for h in hubs:
                 assert cols.p_of(h).tobytes() == matrix.p_of(h).tobytes()
