@@ -79,8 +79,8 @@ class Hub:
             self.observed = self._comm.observed(self.hub, self._period)
             self._peers = tuple(sorted(self.observed))
         self._idle = report.idle
-        for book in (self._peer_idle, self._peer_proposals):
-            if book:
+        if self._peer_idle or self._peer_proposals:
+            for book in (self._peer_idle, self._peer_proposals):
                 for stale in [t for t in book if t < report.t]:
                     del book[stale]
         self._choice = {}
@@ -105,7 +105,7 @@ class Hub:
     def _impossible(self, hub: int, t: int, drones) -> str | None:
         """Why a peer's message cannot be what that peer may say now (None: it can)."""
         fleet = self._fleets.get(hub)
-        if fleet is None or hub not in self.observed_at(t):
+        if fleet is None or hub not in (self.observed if t == self.t else self.observed_at(t)):
             return f"hub {hub} is not observed by hub {self.hub} at tick {t}"
         if not self.t <= t <= self.t + 1:
             return f"hub {hub}'s message for tick {t} during tick {self.t}"
@@ -133,9 +133,13 @@ class Hub:
     def on_commit(self, commit: Commit) -> None:
         """The tick is over: its peers' proposals are read no more (the next report says which
         packages the world dispatched drones to)."""
-        self._peer_proposals.pop(commit.t, None)
-        self._peer_idle.pop(commit.t, None)
-        self.committed = max(self.committed, commit.t)
+        t = commit.t
+        if self._peer_proposals:
+            self._peer_proposals.pop(t, None)
+        if self._peer_idle:
+            self._peer_idle.pop(t, None)
+        if t > self.committed:
+            self.committed = t
 
     def excuse(self, t: int, absent) -> None:
         """Hubs that will not propose again this tick: no turn waits for them, none reads them."""
@@ -162,7 +166,7 @@ class Hub:
         and (for a policy that plans for peers) the observed hubs' statuses."""
         if self.t != t:
             return False
-        if not self._can_plan(t):
+        if not self.can_plan(t):
             return True  # its proposal is empty whatever the others chose: no need to wait for them
         if self.policy.plans_for_peers and not (self.observed - self._absent) <= set(self._peer_idle.get(t, {})):
             return False
@@ -173,10 +177,7 @@ class Hub:
         if self._cols is None:
             cols = self._cols = self._book.columns(t)
             k = len(cols.tasks)
-            if self.policy.plans_for_peers:
-                cols.all_hubs()  # it weighs peers' drones on every package: every hub's column, at once
-            own = (read_only(cols.p_of(self.hub - 1)[None, :]), read_only(cols.mu_of(self.hub - 1)[None, :]))
-            self._rows: dict[int, tuple[np.ndarray, np.ndarray]] = {1: own}
+            self._rows: dict[int, np.ndarray] = {1: read_only(cols.p_of(self.hub - 1)[None, :])}
             blank = _BLANK.get(k)
             if blank is None:
                 blank = _BLANK[k] = (read_only(np.zeros(k)), read_only(np.ones(k)), read_only(np.zeros((0, k))))
@@ -184,7 +185,7 @@ class Hub:
             self._task_ids = cols.ids
         return self._cols
 
-    def _can_plan(self, t: int) -> bool:
+    def can_plan(self, t: int) -> bool:
         """Whether this hub has an idle drone and an available package this tick."""
         if self._plannable is None:
             self._plannable = bool(self._idle) and self._book.available(t)
@@ -209,18 +210,15 @@ class Hub:
             order, place = self._schedule.positions(t, 1)
             later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
             peer_idle = self._peer_idle.get(t, {})
-            peer_rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
-            if peer_rows:
-                pending_drones = np.array([d for d, _ in peer_rows])
-                peer_hubs = np.array([h - 1 for _, h in peer_rows])
-                pending = (cols.p[:, peer_hubs] * cols.in_range[:, peer_hubs]).T
+            rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
+            if rows:
+                pending_drones = np.array([d for d, _ in rows])
+                pending = cols.weighed([h - 1 for _, h in rows])
         index = cols.index
         n = len(drones)
-        rows = self._rows.get(n)
-        if rows is None:  # shared by this tick's turns: read-only
-            one_p, one_travel = self._rows[1]
-            rows = self._rows[n] = (read_only(np.repeat(one_p, n, axis=0)), read_only(np.repeat(one_travel, n, axis=0)))
-        p_rows, travel_rows = rows
+        p_rows = self._rows.get(n)
+        if p_rows is None:  # shared by this tick's turns: read-only
+            p_rows = self._rows[n] = read_only(np.repeat(self._rows[1], n, axis=0))
         hubs = self._hub_columns.get(n)
         if hubs is None:
             hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
@@ -231,28 +229,16 @@ class Hub:
             if all_idle is None:
                 all_idle = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
             current = all_idle
-        return HubView(
-            t=t,
-            drones=np.array(drones),
-            hubs=hubs,
-            tasks=cols.tasks,
-            starts=cols.starts,
-            deadlines=cols.deadlines,
-            travel=travel_rows,
-            p=p_rows,
-            current=current,
-            claim_best=claim_best,
-            claim_fail=claim_fail,
-            pending_drones=pending_drones,
-            pending=pending,
-        )
+        # positional: half the cost of keywords, in the fields' order
+        return HubView(t, np.array(drones), hubs, cols.tasks, cols.starts, cols.deadlines,
+                       cols.travel(self.hub - 1, n), p_rows, current, claim_best, claim_fail, pending_drones, pending)
 
     def take_turn(self, t: int, r: int) -> Proposal:
         """This hub's turn in round r: its idle drones respond; returns the proposal to publish, with
         the wall time the planning took."""
         started = time.perf_counter()
         self.last_round = r
-        if not self._can_plan(t):
+        if not self.can_plan(t):
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._columns(t)
         drones = self._schedule.drone_order(t, r, self._idle)
