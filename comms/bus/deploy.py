@@ -31,6 +31,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -127,6 +128,13 @@ class Deployment:
         self.segments = [self.mcap]
         self.watcher: Watcher | None = None
         self.injector: FaultInjector | None = None
+        # set by a caller's SIGINT handler: every wait below ends with KeyboardInterrupt at its next look,
+        # so a Ctrl-C is never lost (Python's own raises anywhere, even where an exception is only printed)
+        self.interrupted = threading.Event()
+
+    def _interruptible(self) -> None:
+        if self.interrupted.is_set():
+            raise KeyboardInterrupt
 
     @property
     def live(self) -> LiveView | None:
@@ -171,6 +179,7 @@ class Deployment:
         conf = acl.dumps(self._watcher_config(router.role))
         deadline = time.monotonic() + self.start_timeout
         while router.popen.poll() is None and time.monotonic() < deadline:
+            self._interruptible()
             try:
                 with zenoh.open(zenoh.Config.from_json5(conf)) as session:
                     for zid in session.info.routers_zid():
@@ -201,6 +210,7 @@ class Deployment:
         assert self.watcher is not None
         deadline = time.monotonic() + self.start_timeout
         while waiting := [p for name, (n, p) in tokens.items() if self.watcher.appeared(name) < n]:
+            self._interruptible()
             for p in waiting:
                 if p.popen.poll() is not None or time.monotonic() > deadline:
                     raise DeployError(f"{p.role} did not start (see {p.log}): {p.tail()}")
@@ -265,6 +275,7 @@ class Deployment:
         code: int | None = None
         until = 0.0
         while True:
+            self._interruptible()
             try:
                 msg = self.watcher.heard.get(timeout=0.1)
             except queue.Empty:
@@ -324,6 +335,7 @@ class Deployment:
         router = self.spawn(name, [*self.commands[name], "--listen", self.locator, "--listen", self._socket(name)])
         deadline = time.monotonic() + self.start_timeout
         while (now := self.watcher.router()) is None or now == before:
+            self._interruptible()
             if router.popen.poll() is not None or time.monotonic() > deadline:
                 raise DeployError(f"{name} did not start again (see {router.log}): {router.tail()}")
             time.sleep(0.05)

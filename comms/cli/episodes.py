@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -88,6 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     deployment = Deployment(config, logs=Path(args.logs), round_timeout=args.round_timeout, realtime=args.realtime,
                             live_port=args.live_port if args.live else None, faults=faults, tls=args.tls,
                             sites=args.sites)
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: deployment.interrupted.set())
     try:
         with deployment:
             if deployment.live is not None:
@@ -98,6 +100,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     except DeployError as e:
         print(f"mrta run: error: {e}", file=sys.stderr)
         return 1
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if deployment.interrupted.is_set():  # while the processes stopped, after their results
+        raise KeyboardInterrupt
     out = batch_output(config, results, time.perf_counter() - started, iterative=spec(config.policy).iterative)
     out["run"] = deployment.run
     out["mcap"] = str(deployment.mcap)
