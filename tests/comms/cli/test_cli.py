@@ -201,7 +201,7 @@ def _imported(*args: str, until: str | None = None) -> set[str]:
     try:
         if until is not None:
             assert proc.stdout.readline().startswith(until)
-            proc.terminate()
+            proc.kill()  # what it imported is on stderr already; how it stops is tested elsewhere
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
