@@ -164,7 +164,7 @@ class Hub:
     def ready(self, t: int, r: int) -> bool:
         """Whether everything round r's turn reads has arrived: its report, the proposals it reads,
         and (for a policy that plans for peers) the observed hubs' statuses."""
-        if self.t != t:
+        if self.t != t or t < 0:  # t < 0: no report yet (a peer's first proposal can come before it)
             return False
         if not self.can_plan(t):
             return True  # its proposal is empty whatever the others chose: no need to wait for them

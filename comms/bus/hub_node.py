@@ -151,8 +151,7 @@ class HubNode:
             self.node.publish(self.node.keys.proposal_in(self.hub_id, self._period(self._last.t)), self._last)
 
     def _try_turn(self, hub: Hub, trial: int) -> None:
-        # hub.t < 0: a peer's proposal came before this hub's first report (nothing to plan yet)
-        if self.global_view or hub.t < 0 or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
+        if self.global_view or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
             return
         self._publish(wire.ProposalMsg.of(trial, hub.take_turn(hub.t, self.round)))
 

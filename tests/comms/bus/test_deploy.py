@@ -47,28 +47,18 @@ def test_run_equals_simulate_package_by_package(tmp_path, policy, graph):
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded(tmp_path_factory, spy):
     """One paced run (ring graph) with a spy logged in as hub 1 that listens to everything and tries
     to put on hub 3's key; returns what the spy heard and the deployment."""
     tmp = tmp_path_factory.mktemp("acl")
     config = load(graph="ring", horizon=80, arrivals_until=60, trials=1)
-    heard = []
-    with Deployment(config, logs=tmp, realtime=0.02) as d:
-        creds = read_credentials(d.credentials[hub_role(1)])
-        spy = zenoh.open(zenoh.Config.from_json5(json.dumps(client_config([d.locator], creds))))
-        try:
-            sub = spy.declare_subscriber("**", lambda s: heard.append((str(s.key_expr), s.payload.to_bytes())),
-                                         allowed_origin=zenoh.Locality.REMOTE)
-            time.sleep(0.5)
-            forged = wire.ProposalMsg(trial=99, t=1, round=1, hub=3, choices=((6, 0),), changed=True, planning_s=0.0)
-            own = wire.HubStatusMsg(trial=99, t=1, hub=1, idle=())
-            enc = zenoh.Encoding.APPLICATION_JSON
-            spy.put(d.keys.proposal(3), forged.model_dump_json(), encoding=enc.with_schema("ProposalMsg"))
-            spy.put(d.keys.status(1), own.model_dump_json(), encoding=enc.with_schema("HubStatusMsg"))
-            results = d.results()
-            sub.undeclare()
-        finally:
-            spy.close()
+    with Deployment(config, logs=tmp, realtime=0.02) as d, spy(d, 1, settle=0.5) as (session, heard):
+        forged = wire.ProposalMsg(trial=99, t=1, round=1, hub=3, choices=((6, 0),), changed=True, planning_s=0.0)
+        own = wire.HubStatusMsg(trial=99, t=1, hub=1, idle=())
+        enc = zenoh.Encoding.APPLICATION_JSON
+        session.put(d.keys.proposal(3), forged.model_dump_json(), encoding=enc.with_schema("ProposalMsg"))
+        session.put(d.keys.status(1), own.model_dump_json(), encoding=enc.with_schema("HubStatusMsg"))
+        results = d.results()
         locator = d.locator
     return {"config": config, "heard": heard, "deployment": d, "results": results, "locator": locator}
 

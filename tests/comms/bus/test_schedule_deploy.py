@@ -5,14 +5,12 @@ hear another only while an edge of the graph in force allows it.
 Every test bounds its time, and the Deployment context stops every process even when a test fails."""
 
 import json
-import time
 
 import pytest
 import zenoh
 
 from agents.registry import load_config as load
 from comms.bus import wire
-from comms.bus.acl import client_config, hub_role, read_credentials
 from comms.bus.deploy import Deployment
 from comms.bus.world_node import episode_result
 from comms.local import run_episode
@@ -48,26 +46,16 @@ def test_run_equals_simulate_package_by_package_across_every_change(tmp_path, po
 
 
 @pytest.fixture(scope="module")
-def spied(tmp_path_factory):
+def spied(tmp_path_factory, spy):
     """One paced run (Hungarian: statuses travel too) with a spy logged in as hub 1 that listens to
     everything and puts a forged hub 3 proposal on a period key."""
     tmp = tmp_path_factory.mktemp("schedule")
     config = load(policy="hungarian", schedule=SPY_CHANGES, horizon=60, arrivals_until=50, trials=1)
-    heard = []
-    with Deployment(config, logs=tmp, realtime=0.03) as d:
-        creds = read_credentials(d.credentials[hub_role(1)])
-        spy = zenoh.open(zenoh.Config.from_json5(json.dumps(client_config([d.locator], creds))))
-        try:
-            sub = spy.declare_subscriber("**", lambda s: heard.append((str(s.key_expr), s.payload.to_bytes())),
-                                         allowed_origin=zenoh.Locality.REMOTE)
-            time.sleep(0.3)
-            forged = wire.ProposalMsg(trial=99, t=31, round=1, hub=3, choices=((6, 0),), changed=True, planning_s=0.0)
-            spy.put(d.keys.proposal_in(3, 2), forged.model_dump_json(),
+    with Deployment(config, logs=tmp, realtime=0.03) as d, spy(d, 1, settle=0.3) as (session, heard):
+        forged = wire.ProposalMsg(trial=99, t=31, round=1, hub=3, choices=((6, 0),), changed=True, planning_s=0.0)
+        session.put(d.keys.proposal_in(3, 2), forged.model_dump_json(),
                     encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("ProposalMsg"))
-            results = [episode_result(m) for m in d.results()]
-            sub.undeclare()
-        finally:
-            spy.close()
+        results = [episode_result(m) for m in d.results()]
     return {"config": config, "heard": heard, "deployment": d, "results": results}
 
 
