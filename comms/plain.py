@@ -121,5 +121,5 @@ def plain_trial(config: SimulationConfig, trial: int) -> tuple[tuple[PackageOutc
         if done is not None and done[1] <= config.horizon:
             outcomes.append(PackageOutcome(task=package.id, delivered=True, drone=done[0], time=done[1]))
         else:
-            outcomes.append(PackageOutcome(task=package.id, delivered=False, drone=-1, time=math.nan))
+            outcomes.append(PackageOutcome(task=package.id, delivered=False, drone=-1, time=None))
     return tuple(outcomes), step_times

@@ -69,7 +69,7 @@ class PackageOutcome:
     task: int
     delivered: bool
     drone: int  # who completed it, -1 if nobody
-    time: float  # completion time (nan if late)
+    time: float | None  # completion time (None if late)
 
 
 @dataclass
@@ -326,7 +326,7 @@ class World:
                 drone, when = self._completed[k.id]
                 outcomes.append(PackageOutcome(task=k.id, delivered=True, drone=drone, time=when))
             else:
-                outcomes.append(PackageOutcome(task=k.id, delivered=False, drone=-1, time=math.nan))
+                outcomes.append(PackageOutcome(task=k.id, delivered=False, drone=-1, time=None))
         return EpisodeResult(
             packages=len(self.tasks),
             delivered=sum(o.delivered for o in outcomes),

@@ -10,7 +10,6 @@ by the wall clock. Under a graph schedule it announces each period on ``P/world/
 from __future__ import annotations
 
 import json
-import math
 import queue
 import sys
 import threading
@@ -319,7 +318,7 @@ def results_msg(trial: int, r: EpisodeResult) -> wire.ResultsMsg:
         trial=trial, packages=r.packages, delivered=r.delivered, wasted_trips=r.wasted_trips,
         too_late_arrivals=r.too_late_arrivals, dispatches=r.dispatches, rejected=r.rejected,
         outcomes=tuple(wire.OutcomeMsg(task=o.task, delivered=o.delivered, drone=o.drone,
-                                       time=o.time if o.delivered else None) for o in r.outcomes),
+                                       time=o.time) for o in r.outcomes),
         step_times=tuple(r.step_times), rounds=tuple(r.rounds), wall_time=r.wall_time, gammas=tuple(r.gammas),
         welfare=None if r.welfare is None else tuple(r.welfare),
     )
@@ -330,8 +329,7 @@ def episode_result(msg: wire.ResultsMsg) -> EpisodeResult:
     return EpisodeResult(
         packages=msg.packages, delivered=msg.delivered, wasted_trips=msg.wasted_trips,
         too_late_arrivals=msg.too_late_arrivals, dispatches=msg.dispatches, rejected=msg.rejected,
-        outcomes=tuple(PackageOutcome(o.task, o.delivered, o.drone, o.time if o.time is not None else math.nan)
-                       for o in msg.outcomes),
+        outcomes=tuple(PackageOutcome(o.task, o.delivered, o.drone, o.time) for o in msg.outcomes),
         step_times=list(msg.step_times), rounds=list(msg.rounds), wall_time=msg.wall_time, gammas=list(msg.gammas),
         welfare=None if msg.welfare is None else list(msg.welfare),
     )
