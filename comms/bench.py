@@ -271,13 +271,7 @@ def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: in
     return {"depots": depots, "drones": drones, "policy": policy, "ties": config.ties, "viz": viz, "ticks": ticks,
             "deploy_ticks_per_s": ticks / deploy_s, "simulate_ticks_per_s": ticks / local_s,
             "overhead_per_tick_s": (deploy_s - local_s) / ticks,
-            "same_outcomes": all(a.outcomes == _outcomes(m) for a, m in zip(local, deployed))}
-
-
-def _outcomes(msg):
-    from comms.bus.world_node import episode_result
-
-    return episode_result(msg).outcomes
+            "same_outcomes": all(a.outcomes == m.core().outcomes for a, m in zip(local, deployed))}
 
 
 def deploy_main(policies: list[str] | None = None, as_json: bool = False, configs=CONFIGS) -> int:

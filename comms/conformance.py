@@ -148,12 +148,11 @@ def deployed(config: SimulationConfig) -> str:
     """A short run over Zenoh (router, recorder, hub processes, world on loopback) gives the in-process
     outcome package by package, with the same dispatches and rounds."""
     from comms.bus.deploy import Deployment
-    from comms.bus.world_node import episode_result
 
     config = config.model_copy(update=DEPLOYED | {"trials": 1})
     with tempfile.TemporaryDirectory(prefix="mrta-check-") as logs:
         with Deployment(config, logs=Path(logs), viz=False, round_timeout=20.0) as d:
-            over_zenoh = episode_result(d.results()[0])
+            over_zenoh = d.results()[0].core()
     here = run_episode(config, 0)
     if over_zenoh.outcomes != here.outcomes:
         differ = sum(a != b for a, b in zip(over_zenoh.outcomes, here.outcomes))

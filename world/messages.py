@@ -32,6 +32,7 @@ from world.tasks import NonNegative, Task
 
 HubId = Annotated[int, Field(ge=1)]  # hubs are numbered from 1
 Round = Annotated[int, Field(ge=1)]  # rounds of a tick are numbered from 1
+Positive = Annotated[int, Field(ge=1)]
 Seconds = Annotated[float, Field(ge=0.0)]
 
 

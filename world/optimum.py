@@ -45,9 +45,7 @@ from scipy.optimize import linear_sum_assignment
 
 from world.tasks import Task
 from world.travel import Spread, inverse_half_width, prepared_cdf
-
-Step = tuple[int, float, float]
-"""(t, W, W*) of one recorded planning step."""
+from world.world import Step
 
 
 def poa_bound(gamma: int) -> float:

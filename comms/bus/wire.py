@@ -5,9 +5,10 @@ infinity, no unknown field. A message travels as JSON with the model's name as t
 schema (``application/json;Proposal``), under one prefix per run so that runs never mix.
 
 The messages of a tick are defined once, as the named tuples of :mod:`world.messages` (and
-:class:`world.tasks.Task`) whose annotations carry their bounds; :func:`derived` makes each one's
-model from them (``TickReportMsg`` = the trial, the fields of ``TickReport``, the previous commit),
-and ``Model.of(trial, core)`` / ``msg.core()`` convert, so adding a field is one line in the core type.
+:class:`world.tasks.Task`) whose annotations carry their bounds, and so are a trial's results
+(:class:`world.world.EpisodeResult`); :func:`derived` makes each one's model from them
+(``TickReportMsg`` = the trial, the fields of ``TickReport``, the previous commit), and
+``Model.of(trial, core)`` / ``msg.core()`` convert, so adding a field is one line in the core type.
 
 Key expressions (``P`` = ``mrta/<run>``):
 
@@ -49,6 +50,7 @@ import dataclasses
 import enum
 from collections.abc import Callable
 from operator import attrgetter, itemgetter
+from types import UnionType
 from typing import (
     TYPE_CHECKING,
     Annotated,
@@ -59,24 +61,25 @@ from typing import (
     NamedTuple,
     Self,
     TypeVar,
+    Union,
     cast,
     get_args,
     get_origin,
     get_type_hints,
 )
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, create_model, model_validator
 
 from world import messages as m
-from world.messages import HubId, Round, Seconds
+from world.messages import HubId, Positive, Round, Seconds
 from world.tasks import NonNegative, Task
+from world.world import EpisodeResult, PackageOutcome
 
 PREFIX = "mrta"
 RAW = "application/octet-stream"
 """How a recording labels a message that failed validation (kept raw, never hidden)."""
 MAX_PAYLOAD = 1 << 20
 """Largest payload a process accepts (bytes); anything larger is rejected unread."""
-Positive = Annotated[int, Field(ge=1)]
 
 
 class Wire(BaseModel):
@@ -138,7 +141,7 @@ WIRE_OF: dict[type, type[Derived]] = {}
 
 def _wire_type(hint: Any) -> Any:
     """The wire's annotation for a core annotation: nested core types by their models, an enumeration
-    by its values (the wire carries the strings)."""
+    by its values (the wire carries the strings), a list as a tuple (wire models are immutable)."""
     if hint in WIRE_OF:
         return WIRE_OF[hint]
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
@@ -148,6 +151,10 @@ def _wire_type(hint: Any) -> Any:
         return Annotated[(_wire_type(args[0]), *hint.__metadata__)]
     if origin is tuple:
         return tuple.__class_getitem__(tuple(a if a is ... else _wire_type(a) for a in args))
+    if origin is list:
+        return tuple.__class_getitem__((_wire_type(args[0]), ...))
+    if origin in (Union, UnionType):
+        return Union.__getitem__(tuple(map(_wire_type, args)))
     return hint
 
 
@@ -161,13 +168,28 @@ def _converters(hint: Any) -> tuple[Convert | None, Convert | None]:
     origin, args = get_origin(hint), get_args(hint)
     if origin is Annotated:
         return _converters(args[0])
-    if origin is tuple and len(args) == 2 and args[1] is ...:
+    if origin is list or origin is tuple and len(args) == 2 and args[1] is ...:  # a sequence
         to_core, to_wire = _converters(args[0])
         if to_core is not None and to_wire is not None:
-            return (lambda v: tuple(map(to_core, v))), (lambda v: tuple(map(to_wire, v)))
-    elif origin is tuple and any(_converters(a) != (None, None) for a in args):
+            return (lambda v: origin(map(to_core, v))), (lambda v: tuple(map(to_wire, v)))
+        return (list, tuple) if origin is list else (None, None)
+    if origin in (Union, UnionType) and len(args) == 2 and args[1] is type(None):  # X | None
+        to_core, to_wire = _converters(args[0])
+        if to_core is not None and to_wire is not None:
+            return (lambda v: None if v is None else to_core(v)), (lambda v: None if v is None else to_wire(v))
+        return None, None
+    if origin in (tuple, Union, UnionType) and any(_converters(a) != (None, None) for a in args):
         raise TypeError(f"no wire conversion for {hint}")
     return None, None
+
+
+def _wire_default(default: Any) -> Any:
+    """A core field's default on the wire: a field defaulting to nothing (an empty sequence, None) may
+    be left out (recordings made before it existed); every other field must be stated, whatever its
+    default in-process."""
+    if default is None:
+        return None
+    return () if isinstance(default, (tuple, list)) and not default else ...
 
 
 D = TypeVar("D", bound=Derived)
@@ -176,15 +198,15 @@ D = TypeVar("D", bound=Derived)
 def derived(core: type) -> Callable[[type[D]], type[D]]:
     """Make the decorated class's wire model from the core message type ``core`` (a named tuple or a
     dataclass): the fields of its base (the envelope: a trial), then the core type's fields in their
-    order with their annotations and bounds, then the fields the class declares. A field the core type
-    defaults to ``()`` may be left out on the wire (recordings made before it existed); every other
-    field must be stated, whatever its default in-process."""
+    order with their annotations and bounds (:func:`_wire_default` says which may be left out), then
+    the fields the class declares. Of the class's body only its fields and model validators are kept."""
 
     def make(cls: type[D]) -> type[D]:
         hints = get_type_hints(core, include_extras=True)
         if dataclasses.is_dataclass(core):
             names = [f.name for f in dataclasses.fields(core)]
-            defaults = {f.name: f.default for f in dataclasses.fields(core)}
+            defaults = {f.name: f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+                        for f in dataclasses.fields(core)}
         else:
             names, defaults = list(core._fields), core._field_defaults  # type: ignore[attr-defined]
         if len(names) < 2:
@@ -192,16 +214,18 @@ def derived(core: type) -> Callable[[type[D]], type[D]]:
         base: type[Derived] = cls.__bases__[0]
         own: dict[str, Any] = {name: (info.annotation, info) for name, info in cls.model_fields.items()
                                if name not in base.model_fields}
-        fields: dict[str, Any] = {name: (_wire_type(hints[name]), () if defaults.get(name, ...) == () else ...)
+        fields: dict[str, Any] = {name: (_wire_type(hints[name]), _wire_default(defaults.get(name, ...)))
                                   for name in names}
         conversions = [(i, name, *_converters(hints[name])) for i, name in enumerate(names)]
+        validators = {name: model_validator(mode=d.info.mode)(d.func)
+                      for name, d in cls.__pydantic_decorators__.model_validators.items()}
         model = create_model(
             cls.__name__, __base__=base, __module__=cls.__module__, __qualname__=cls.__qualname__,
             __doc__=cls.__doc__, __namespace__={
                 "CORE": core, "NAMES": tuple(names), "VALUES": itemgetter(*names),
                 "ATTRIBUTES": attrgetter(*names),
                 "TO_CORE": tuple((i, to) for i, _, to, _ in conversions if to is not None),
-                "TO_WIRE": tuple((name, to) for _, name, _, to in conversions if to is not None)},
+                "TO_WIRE": tuple((name, to) for _, name, _, to in conversions if to is not None), **validators},
             **fields, **own)
         WIRE_OF[core] = model
         return cast(type[D], model)
@@ -272,34 +296,14 @@ class PlanMsg(Wire):
     planning_s: Seconds
 
 
-class OutcomeMsg(Wire):
-    task: NonNegative
-    delivered: bool
-    drone: int
-    time: float | None
+@derived(PackageOutcome)
+class OutcomeMsg(Derived[PackageOutcome]):
+    pass
 
 
-# (t, W, W*): a step's dispatched welfare and its optimum (world/optimum.py)
-StepWelfareMsg = tuple[NonNegative, Annotated[float, Field(ge=0.0)], Annotated[float, Field(gt=0.0)]]
-
-
-class ResultsMsg(Wire):
+@derived(EpisodeResult)
+class ResultsMsg(InTrial[EpisodeResult]):
     """One trial's results, as the world accounts for them."""
-
-    trial: NonNegative
-    packages: NonNegative
-    delivered: NonNegative
-    wasted_trips: NonNegative
-    too_late_arrivals: NonNegative
-    dispatches: NonNegative
-    rejected: NonNegative
-    outcomes: tuple[OutcomeMsg, ...]
-    step_times: tuple[Seconds, ...]
-    rounds: tuple[NonNegative, ...]
-    wall_time: Seconds
-    gammas: tuple[Positive, ...] = ()  # gamma of the graph in force, per tick
-    # (t, W, W*) per recorded planning step, when the configuration asks for it (poa; world/optimum.py)
-    welfare: tuple[StepWelfareMsg, ...] | None = None
 
     @model_validator(mode="after")
     def _welfare_possible(self) -> ResultsMsg:

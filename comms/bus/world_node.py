@@ -27,7 +27,7 @@ from world.clock import run_world
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.viz import hubs_geojson, map_geojson
-from world.world import EpisodeResult, PackageOutcome, drone_hubs
+from world.world import drone_hubs
 
 
 class Stopped(Exception):
@@ -313,28 +313,6 @@ class MapTopic:
         self._thread.join()
 
 
-def results_msg(trial: int, r: EpisodeResult) -> wire.ResultsMsg:
-    return wire.ResultsMsg(
-        trial=trial, packages=r.packages, delivered=r.delivered, wasted_trips=r.wasted_trips,
-        too_late_arrivals=r.too_late_arrivals, dispatches=r.dispatches, rejected=r.rejected,
-        outcomes=tuple(wire.OutcomeMsg(task=o.task, delivered=o.delivered, drone=o.drone,
-                                       time=o.time) for o in r.outcomes),
-        step_times=tuple(r.step_times), rounds=tuple(r.rounds), wall_time=r.wall_time, gammas=tuple(r.gammas),
-        welfare=None if r.welfare is None else tuple(r.welfare),
-    )
-
-
-def episode_result(msg: wire.ResultsMsg) -> EpisodeResult:
-    """The world's accounting, back from its message."""
-    return EpisodeResult(
-        packages=msg.packages, delivered=msg.delivered, wasted_trips=msg.wasted_trips,
-        too_late_arrivals=msg.too_late_arrivals, dispatches=msg.dispatches, rejected=msg.rejected,
-        outcomes=tuple(PackageOutcome(o.task, o.delivered, o.drone, o.time) for o in msg.outcomes),
-        step_times=list(msg.step_times), rounds=list(msg.rounds), wall_time=msg.wall_time, gammas=list(msg.gammas),
-        welfare=None if msg.welfare is None else list(msg.welfare),
-    )
-
-
 def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
     deadline = time.monotonic() + timeout
     while not needed <= (alive := node.alive_roles()):
@@ -390,7 +368,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
             if transport.clamped:
                 transport._note(f"{transport.clamped} planning time(s) above what the world measured, "
                                 f"bounded by it in trial {trial}")
-            msg = results_msg(trial, result)
+            msg = wire.ResultsMsg.of(trial, result)
             # the results are the trial's record: a recorder restarting now should hear them (for a
             # while: one that never comes back must not keep them from being published)
             try:

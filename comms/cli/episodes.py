@@ -63,7 +63,6 @@ def results_table(out: dict[str, Any]) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from comms.bus.deploy import DeployError, Deployment
-    from comms.bus.world_node import episode_result
 
     config = config_from(args)
     started = time.perf_counter()
@@ -95,7 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if deployment.live is not None:
                 print(f"mrta run: Foxglove live view on ws://127.0.0.1:{deployment.live.port} "
                       "(open it in Foxglove: topics /map/hubs and /map/run)", file=sys.stderr)
-            results = [episode_result(m) for m in deployment.results(progress)]
+            results = [m.core() for m in deployment.results(progress)]
             faulty = faulty_hubs(deployment)
     except DeployError as e:
         print(f"mrta run: error: {e}", file=sys.stderr)

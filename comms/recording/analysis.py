@@ -22,7 +22,6 @@ import numpy as np
 
 from agents.registry import spec
 from comms.bus import wire
-from comms.bus.world_node import episode_result
 from comms.recording.read import Recording
 from world.comm_schedule import CommSchedule
 from world.summary import batch_output
@@ -98,7 +97,7 @@ def analyze(rec: Recording) -> dict[str, Any]:
     hubs = list(range(1, config.depots + 1))
     hub_of = drone_hubs(config.drones, len(hubs))
     results = {msg.trial: msg for _, msg in rec.of(wire.ResultsMsg)}
-    complete_trials = [episode_result(results[t]) for t in sorted(results)]
+    complete_trials = [results[t].core() for t in sorted(results)]
     out: dict[str, Any] = {}
     if complete_trials:
         out = batch_output(config.model_copy(update={"trials": len(complete_trials)}), complete_trials,

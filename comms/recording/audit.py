@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from agents import setup
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import impossible, results_msg
+from comms.bus.world_node import impossible
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.config import SimulationConfig
@@ -164,7 +164,7 @@ def _check_results(run: RecordedRun, trial: int, result: EpisodeResult, findings
     if trial not in run.results:
         return
     rec_msg, msg = run.results[trial]
-    mine = results_msg(trial, result)
+    mine = wire.ResultsMsg.of(trial, result)
     if (mine.outcomes, mine.delivered, mine.wasted_trips, mine.dispatches, mine.rounds, mine.welfare) != (
             msg.outcomes, msg.delivered, msg.wasted_trips, msg.dispatches, msg.rounds, msg.welfare):
         raise Divergence(f"{rec_msg.topic} at log time {rec_msg.log_time} (trial {trial}): "

@@ -91,7 +91,7 @@ def test_the_world_bounds_a_planning_time_by_what_it_measured_and_results_stay_v
 
     from agents import setup
     from comms.bus import wire
-    from comms.bus.world_node import ZenohTransport, results_msg
+    from comms.bus.world_node import ZenohTransport
 
     config = load(**CONFIG)
     world = setup.world(config, 0)
@@ -108,7 +108,7 @@ def test_the_world_bounds_a_planning_time_by_what_it_measured_and_results_stay_v
     assert all(0 <= p.planning_s < 60 for p in heard.values())
     result = world.finish(config.horizon)
     result.step_times = [sum(p.planning_s for p in heard.values())]
-    assert math.isfinite(results_msg(0, result).step_times[0])
+    assert math.isfinite(wire.ResultsMsg.of(0, result).step_times[0])
     # another hub's drones, one drone twice, a tick ahead: refused and counted
     transport.receive(keys.proposal(3), wire.ProposalMsg(trial=0, t=0, round=1, hub=3, choices=((0, 1),),
                                                           changed=False, planning_s=0.0))

@@ -17,7 +17,6 @@ from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config, hub_role, read_credentials
 from comms.bus.deploy import Deployment
-from comms.bus.world_node import episode_result
 from comms.local import run_episode
 
 pytestmark = pytest.mark.timeout(180)
@@ -27,7 +26,7 @@ SHORT = dict(horizon=60, arrivals_until=40, trials=2)
 def _deployed(tmp_path, **settings):
     config = load(**settings)
     with Deployment(config, logs=tmp_path) as d:
-        return config, [episode_result(m) for m in d.results()], d
+        return config, [m.core() for m in d.results()], d
 
 
 @pytest.mark.parametrize("policy,graph", [

@@ -24,7 +24,6 @@ from comms.bus.tls import make_run_pki
 from comms.bus.deploy import Deployment, Hosts
 from comms.local import run_episode
 from comms.recording.read import read
-from comms.bus.world_node import episode_result
 from agents.registry import load_config as load
 
 pytestmark = [pytest.mark.netns, pytest.mark.timeout(90)]
@@ -181,7 +180,7 @@ def test_a_trial_over_tls_on_separate_hosts_equals_simulate(network, tmp_path):
     with Deployment(config, logs=tmp_path, tls=True, hosts=_placement(network, 1)) as d:
         assert d.locator.startswith(f"tls/{SUBNET}.1:")
         ticks: list[float] = []
-        results = [episode_result(m) for m in d.results(lambda trial, t: ticks.append(time.monotonic()))]
+        results = [m.core() for m in d.results(lambda trial, t: ticks.append(time.monotonic()))]
         up, ran = ticks[0] - started, ticks[-1] - ticks[0]
         spies = Spies(network)
         try:
@@ -221,7 +220,7 @@ def test_two_sites_each_router_enforces_the_acl(network, tmp_path):
                         attach=attach, realtime=0.02) as d:
             assert [d.site(h) for h in d.hubs] == [1, 1, 1, 2, 2]
             assert d.locators[2].startswith(f"tls/{SUBNET}.2:")
-            results = [episode_result(m) for m in d.results()]
+            results = [m.core() for m in d.results()]
             ran = time.monotonic() - started
             heard = {host: spies.heard(host) for host in ("spy1", "spy2")}
     finally:

@@ -8,7 +8,6 @@ import pytest
 
 from agents.registry import load_config as load
 from comms.bus.deploy import Deployment
-from comms.bus.world_node import episode_result
 from comms.local import run_episode
 
 pytestmark = pytest.mark.timeout(400)
@@ -30,7 +29,7 @@ def oversubscribed():
 def test_run_equals_simulate_beside_busy_loops(oversubscribed, tmp_path, policy):
     config = load(policy=policy, graph="ring", horizon=50, arrivals_until=35, trials=2)
     with Deployment(config, logs=tmp_path) as d:
-        results = [episode_result(m) for m in d.results()]
+        results = [m.core() for m in d.results()]
     assert all(p.poll() is None for p in oversubscribed)  # the load lasted the whole run
     for trial, result in enumerate(results):
         expected = run_episode(config, trial)

@@ -12,7 +12,6 @@ import zenoh
 from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.deploy import Deployment
-from comms.bus.world_node import episode_result
 from comms.local import run_episode
 from comms.recording.analysis import analyze
 from comms.recording.audit import audit
@@ -38,7 +37,7 @@ def _same_as_simulate(config, results):
 def test_run_equals_simulate_package_by_package_across_every_change(tmp_path, policy):
     config = load(policy=policy, schedule=CHANGES, horizon=50, arrivals_until=40, trials=2)
     with Deployment(config, logs=tmp_path) as d:
-        results = [episode_result(m) for m in d.results()]
+        results = [m.core() for m in d.results()]
     _same_as_simulate(config, results)
     assert results[0].gammas[6:8] == [1, 5] and results[0].gammas[35] == 2
     for log in d.folder.glob("*.log"):  # nobody rejected anything: every message on its period's keys
@@ -55,7 +54,7 @@ def spied(tmp_path_factory, spy):
         forged = wire.ProposalMsg(trial=99, t=31, round=1, hub=3, choices=((6, 0),), changed=True, planning_s=0.0)
         session.put(d.keys.proposal_in(3, 2), forged.model_dump_json(),
                     encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("ProposalMsg"))
-        results = [episode_result(m) for m in d.results()]
+        results = [m.core() for m in d.results()]
     return {"config": config, "heard": heard, "deployment": d, "results": results}
 
 

@@ -15,7 +15,6 @@ from comms.bus.tls import TlsFiles, make_run_pki
 from comms.bus.deploy import Deployment
 from comms.local import run_episode
 from comms.recording.read import read
-from comms.bus.world_node import episode_result
 from agents.registry import load_config as load
 
 pytestmark = pytest.mark.timeout(120)
@@ -82,7 +81,7 @@ def test_a_run_over_tls_equals_simulate_and_its_link_shows_nothing(tmp_path, sec
     try:
         with Deployment(config, logs=tmp_path, tls=secure, realtime=0.01, attach=attach) as d:
             assert d.locator.startswith("tls/" if secure else "tcp/")
-            results = [episode_result(m) for m in d.results()]
+            results = [m.core() for m in d.results()]
             time.sleep(0.3)
     finally:
         for s in spies:

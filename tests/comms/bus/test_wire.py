@@ -1,8 +1,9 @@
 import json
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import pytest
-from pydantic import ValidationError
+from pydantic import ValidationError, model_validator
 
 from comms.bus import wire
 from comms.bus.acl import access_control, router_config
@@ -10,6 +11,7 @@ from world import messages as m
 from world.graphs import build
 from world.messages import Arrival, ArrivalOutcome, TickReport
 from world.tasks import Task
+from world.world import EpisodeResult, PackageOutcome
 
 ENC = "application/json;"
 
@@ -51,6 +53,122 @@ def test_a_core_field_is_a_wire_field_with_its_bound():
                 b'{"trial":0,"t":1,"hub":2,"other":1}'):
         with pytest.raises(ValidationError):
             ProbeMsg.model_validate_json(bad)
+
+
+def test_a_dataclass_core_type_keeps_its_lists_and_optional_fields_and_the_class_its_validators():
+    @dataclass(frozen=True)
+    class Leg:
+        drone: m.NonNegative
+        arrived: float | None
+
+    @dataclass
+    class Trip:
+        legs: list[Leg]
+        marks: list[m.HubId]
+        best: Leg | None = None
+        seen: list[m.NonNegative] = field(default_factory=list)
+        note: float | None = None
+
+    @wire.derived(Leg)
+    class LegMsg(wire.Derived[Leg]):
+        pass
+
+    @wire.derived(Trip)
+    class TripMsg(wire.InTrial[Trip]):
+        @model_validator(mode="after")
+        def _some_leg(self) -> "TripMsg":
+            if not self.legs:
+                raise ValueError("no leg")
+            return self
+
+    trip = Trip([Leg(1, None), Leg(2, 3.5)], [1, 2], Leg(2, 3.5), [4])
+    msg = TripMsg.of(0, trip)
+    assert msg.legs[0].arrived is None and msg.marks == (1, 2) and msg.best.drone == 2
+    back = TripMsg.model_validate_json(msg.model_dump_json()).core()
+    assert back == trip and type(back.legs) is list and type(back.seen) is list and type(back.legs[0]) is Leg
+    assert TripMsg.of(0, Trip([Leg(1, 2.0)], [])).core() == Trip([Leg(1, 2.0)], [])  # best None stays None
+    # a field defaulting to nothing may be left out, one without a default may not
+    assert TripMsg.model_validate_json(b'{"trial":0,"legs":[{"drone":1,"arrived":null}],"marks":[]}').core() == \
+        Trip([Leg(1, None)], [])
+    for bad in (b'{"trial":0,"legs":[{"drone":1,"arrived":null}]}', b'{"trial":0,"legs":[],"marks":[]}',
+                b'{"trial":0,"legs":[{"drone":1}],"marks":[]}', b'{"trial":0,"legs":[{"drone":1,"arrived":1}],"marks":[0]}'):
+        with pytest.raises(ValidationError):
+            TripMsg.model_validate_json(bad)
+
+
+RESULT = EpisodeResult(packages=2, delivered=1, wasted_trips=0, too_late_arrivals=0, dispatches=1, rejected=0,
+                       outcomes=(PackageOutcome(0, True, 3, 12.5), PackageOutcome(1, False, -1, None)),
+                       step_times=[0.001, 0.002], rounds=[1, 2], wall_time=0.5, gammas=[1, 1],
+                       welfare=[(0, 0.5, 0.75), (1, 0.0, 0.25)])
+# the bytes the world published for it when ResultsMsg was a model of its own, converted by hand
+RESULTS = {"trial": 0, "packages": 2, "delivered": 1, "wasted_trips": 0, "too_late_arrivals": 0, "dispatches": 1,
+           "rejected": 0, "outcomes": [{"task": 0, "delivered": True, "drone": 3, "time": 12.5},
+                                       {"task": 1, "delivered": False, "drone": -1, "time": None}],
+           "step_times": [0.001, 0.002], "rounds": [1, 2], "wall_time": 0.5, "gammas": [1, 1],
+           "welfare": [[0, 0.5, 0.75], [1, 0.0, 0.25]]}
+
+
+def test_results_travel_as_the_episode_result_they_are():
+    msg = wire.ResultsMsg.of(0, RESULT)
+    assert msg.model_dump_json() == json.dumps(RESULTS, separators=(",", ":")) and wire.schema_name(msg) == "ResultsMsg"
+    back = wire.decode("k", ENC + "ResultsMsg", msg.model_dump_json().encode())
+    assert back == msg and back.core() == RESULT and type(back.core().step_times) is list
+    # a recording made before gamma and W/W* were in the results
+    old = {k: v for k, v in RESULTS.items() if k not in ("gammas", "welfare")}
+    core = wire.decode("k", ENC + "ResultsMsg", json.dumps(old).encode()).core()
+    assert core.gammas == [] and core.welfare is None and core.outcomes == RESULT.outcomes
+
+
+def _results_with(drop=(), **changes) -> bytes:
+    body = {k: v for k, v in RESULTS.items() if k not in drop} | changes
+    return json.dumps(body).replace('"NaN"', "NaN").replace('"Infinity"', "Infinity").encode()
+
+
+def _outcome(**changes) -> list[dict]:
+    return [RESULTS["outcomes"][0] | changes, RESULTS["outcomes"][1]]
+
+
+@pytest.mark.parametrize("payload,reason", [
+    (_results_with(drop=("step_times",)), "step_times: Field required"),  # a default in-process, not on the wire
+    (_results_with(drop=("rounds",)), "rounds: Field required"),
+    (_results_with(drop=("wall_time",)), "wall_time: Field required"),
+    (_results_with(drop=("trial",)), "trial: Field required"),
+    (_results_with(extra=1), "extra: Extra inputs are not permitted"),
+    (_results_with(trial=-1), "trial: Input should be greater than or equal to 0"),
+    (_results_with(packages="2"), "packages: Input should be a valid integer"),
+    (_results_with(delivered=1.0), "delivered: Input should be a valid integer"),
+    (_results_with(wall_time="NaN"), "wall_time: Input should be a finite number"),
+    (_results_with(wall_time="Infinity"), "wall_time: Input should be a finite number"),
+    (_results_with(wall_time=-0.5), "wall_time: Input should be greater than or equal to 0"),
+    (_results_with(step_times=[0.1, -0.1]), "step_times.1: Input should be greater than or equal to 0"),
+    (_results_with(step_times=[0.1, "NaN"]), "step_times.1: Input should be a finite number"),
+    (_results_with(step_times=0.1), "step_times: Input should be a valid array"),
+    (_results_with(rounds=[1, -1]), "rounds.1: Input should be greater than or equal to 0"),
+    (_results_with(gammas=[1, 0]), "gammas.1: Input should be greater than or equal to 1"),
+    (_results_with(gammas=None), "gammas: Input should be a valid array"),
+    (_results_with(outcomes=_outcome(time="NaN")), "outcomes.0.time: Input should be a finite number"),
+    (_results_with(outcomes=_outcome(time="12.5")), "outcomes.0.time: Input should be a valid number"),
+    (_results_with(outcomes=_outcome(delivered=1)), "outcomes.0.delivered: Input should be a valid boolean"),
+    (_results_with(outcomes=_outcome(drone=1.5)), "outcomes.0.drone: Input should be a valid integer"),
+    (_results_with(outcomes=_outcome(task=-1)), "outcomes.0.task: Input should be greater than or equal to 0"),
+    (_results_with(outcomes=_outcome(extra=1)), "outcomes.0.extra: Extra inputs are not permitted"),
+    (_results_with(outcomes=[{"task": 0, "delivered": True, "drone": 3}]), "outcomes.0.time: Field required"),
+    (_results_with(outcomes=[[0, True, 3, 12.5]]), "outcomes.0: Input should be an object"),
+    (_results_with(welfare=[[0, 0.5]]), "welfare.0.2: Field required"),
+    (_results_with(welfare=[[0, 0.5, 0.75, 1.0]]),
+     "welfare.0: Tuple should have at most 3 items after validation, not 4"),
+    (_results_with(welfare=[[0, 0.8, 0.75]]), ": Value error, step 0: dispatched welfare 0.8 above its optimum 0.75"),
+    (_results_with(welfare=[[0, 0.0, 0.0]]), "welfare.0.2: Input should be greater than 0"),
+    (_results_with(welfare=[[0, -0.1, 0.75]]), "welfare.0.1: Input should be greater than or equal to 0"),
+    (_results_with(welfare=[[-1, 0.5, 0.75]]), "welfare.0.0: Input should be greater than or equal to 0"),
+    (_results_with(welfare=[[0, "NaN", 0.75]]), "welfare.0.1: Input should be a finite number"),
+    (_results_with(welfare=[0, 0.5, 0.75]), "welfare.0: Input should be a valid array"),
+    (_results_with(welfare={"t": 0}), "welfare: Input should be a valid array"),
+])
+def test_malformed_results_are_rejected_for_what_they_get_wrong(payload, reason):
+    with pytest.raises(wire.Rejected) as e:
+        wire.decode("k", ENC + "ResultsMsg", payload)
+    assert e.value.reason == f"invalid ResultsMsg: {reason}"
 
 
 def test_every_key_the_run_builds_parses_back_to_the_kind_it_carries():

@@ -15,7 +15,6 @@ import pytest
 from agents.registry import load_config as load
 from comms import cli
 from comms.bus import wire
-from comms.bus.world_node import results_msg
 from comms.local import Episode, HubsInProcess
 from comms.recording.recorder import McapSink
 from world.config import ConfigError
@@ -68,7 +67,7 @@ def recording(tmp_path_factory):
         transport = Recording(Episode.build(config, trial), sink, keys, trial)
         transport.write(keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))
         result = Episode.build(config, trial).run(transport)
-        transport.write(keys.results, results_msg(trial, result))
+        transport.write(keys.results, wire.ResultsMsg.of(trial, result))
     sink.finish()
     return path
 

@@ -16,7 +16,6 @@ from comms.bus.acl import client_config, hub_role, read_credentials
 from comms.bus.deploy import Deployment
 from comms.bus.hub_node import HubNode
 from comms.bus.node import Node
-from comms.bus.world_node import episode_result
 from comms.local import run_episode
 from comms.recording.audit import audit
 from comms.recording.read import read
@@ -95,7 +94,7 @@ def test_a_rogue_with_hub_1s_credentials_changes_nothing(tmp_path):
             s.close()
             liar.close()
     assert done and liar.lies > 0
-    results = [episode_result(m) for m in printed]
+    results = [m.core() for m in printed]
     for trial, result in enumerate(results):  # every hub's outcomes: those of the untampered run
         expected = run_episode(config, trial)
         assert result.outcomes == expected.outcomes

@@ -14,7 +14,6 @@ from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config, hub_role, read_credentials
 from comms.bus.deploy import Deployment
-from comms.bus.world_node import episode_result
 from comms.faults.plan import FaultPlan, load_plan
 from comms.local import run_episode
 from comms.recording.read import read
@@ -41,7 +40,7 @@ def _invariants(config, result, deployment):
 def _run(tmp_path, plan=None, realtime=0.04, **settings):
     config = load(horizon=HORIZON, arrivals_until=70, **settings)
     with Deployment(config, logs=tmp_path, realtime=realtime, round_timeout=3.0, faults=plan) as d:
-        result = episode_result(d.results()[0])
+        result = d.results()[0].core()
     assert all(p.popen.poll() is not None for p in d.processes.values())  # every process exited
     _invariants(config, result, d)
     return config, result, d
@@ -151,7 +150,7 @@ def test_hostile_input_is_rejected_counted_and_changes_nothing(tmp_path):
         fuzzer = threading.Thread(target=lambda: (running.wait(30), sent.append(_fuzz(s, keys, rng))))
         fuzzer.start()
         try:
-            result = episode_result(d.results(lambda trial, t: t >= 5 and running.set())[0])
+            result = d.results(lambda trial, t: t >= 5 and running.set())[0].core()
         finally:
             fuzzer.join(60)
             s.close()
