@@ -92,8 +92,9 @@ Convert = Callable[[Any], Any]
 
 
 class Derived(Wire, Generic[C]):
-    """A wire model made from a message of :mod:`world.messages` by :func:`derived`: the core type is
-    the one definition of its fields, and the two convert into each other field by field."""
+    """A wire model made from a core type (a message of :mod:`world.messages`, a package, a trial's
+    results) by :func:`derived`: the core type is the one definition of its fields, and the two
+    convert into each other field by field."""
 
     CORE: ClassVar[type]
     NAMES: ClassVar[tuple[str, ...]] = ()  # the core type's fields, in its order
