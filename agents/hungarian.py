@@ -25,7 +25,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from agents.policy import IDLE, HubView
 from world.streams import counter_uniform_array, counter_uniform_pair
@@ -61,6 +60,8 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     the first perturbed solve falls short of an upper bound on it (each row's best p summed, or each
     column's): reaching the bound, that solve is the one the optimum would have accepted.
     """
+    from scipy.optimize import linear_sum_assignment  # only a Hungarian hub's process needs SciPy
+
     reachable = p > 0.0
     plain = np.where(reachable, p, 0.0)
     preference = (columns - ranks) / columns

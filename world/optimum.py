@@ -41,7 +41,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from world.tasks import Task
 from world.travel import Spread, inverse_half_width, prepared_cdf
@@ -64,6 +63,8 @@ def assignment_optimum(weights: np.ndarray) -> float:
     the chosen weights (weights >= 0, so leaving a row out is never better)."""
     if weights.size == 0:
         return 0.0
+    from scipy.optimize import linear_sum_assignment  # only runs that record the optimum need SciPy
+
     rows, cols = linear_sum_assignment(weights, maximize=True)
     return float(weights[rows, cols].sum())
 

@@ -5,7 +5,7 @@ beside them says where each comes from. Distances use the haversine formula on a
 references pass degrees to ``cos``, which stretches east-west distances by about 26 %).
 
 Mean travel time from a hub to a location: both ends are snapped to their nearest Halton point (a
-k-d tree on locally projected kilometres) and the matrix entry is read, in minutes. When both ends snap
+search over locally projected kilometres) and the matrix entry is read, in minutes. When both ends snap
 to the same point (a matrix diagonal entry of 0) the references fall back to distance / speed with a
 speed of 0.00777 km/s; so does this module. The matrix sentinel 100000 s means unreachable and becomes
 ``inf`` (success probability 0).
@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from importlib import resources
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from world.travel import Spread, inverse_half_width
 
@@ -115,7 +114,7 @@ class CityMap:
         self.minutes = minutes
         self._lat0 = math.radians(float(points[:, 0].mean()))
         self._degrees = snap_in_degrees
-        self._tree = cKDTree(self._project(points[:, 0], points[:, 1]))
+        self._xy = self._project(points[:, 0], points[:, 1])
 
     def _project(self, lat, lon) -> np.ndarray:
         """Local equirectangular kilometres: exact enough over a city to find the nearest point (or the
@@ -127,9 +126,11 @@ class CityMap:
         return np.column_stack([lat * k, lon * k * math.cos(self._lat0)])
 
     def snap(self, lat, lon) -> np.ndarray:
-        """Index (0-based) of the nearest Halton point of each location."""
-        _, idx = self._tree.query(self._project(np.atleast_1d(lat), np.atleast_1d(lon)))
-        return np.asarray(idx, dtype=np.intp)
+        """Index (0-based) of the nearest Halton point of each location: an exhaustive search over the
+        100 points (a k-d tree's answer, without SciPy's import in every process that snaps)."""
+        q = self._project(np.atleast_1d(lat), np.atleast_1d(lon))
+        d2 = (q[:, None, 0] - self._xy[None, :, 0]) ** 2 + (q[:, None, 1] - self._xy[None, :, 1]) ** 2
+        return d2.argmin(axis=1).astype(np.intp)
 
 
 @functools.cache

@@ -23,6 +23,24 @@ def test_snap_finds_the_point_itself():
     np.testing.assert_array_equal(cmap.snap(cmap.points[:, 0], cmap.points[:, 1]), np.arange(100))
 
 
+@pytest.mark.parametrize("modes", [{}, {"snap_in_degrees": True}, {"travel_matrix_order": True},
+                                   {"travel_matrix_order": True, "snap_in_degrees": True}])
+def test_snap_is_the_nearest_point_a_kd_tree_finds(modes):
+    from scipy.spatial import cKDTree
+
+    from world.scenario import CityMap
+
+    cmap = CityMap(**modes)
+    rng = np.random.default_rng(7)
+    # the widest package box (conflict "low") and every depot
+    lat = np.concatenate([rng.uniform(37.67, 37.84, 50_000), *(depot_locations(n)[:, 0] for n in (5, 6, 10))])
+    lon = np.concatenate([rng.uniform(-122.55, -122.35, 50_000), *(depot_locations(n)[:, 1] for n in (5, 6, 10))])
+    _, nearest = cKDTree(cmap._project(cmap.points[:, 0], cmap.points[:, 1])).query(cmap._project(lat, lon))
+    snapped = np.concatenate([cmap.snap(lat[i:i + 1000], lon[i:i + 1000]) for i in range(0, len(lat), 1000)])
+    np.testing.assert_array_equal(snapped, nearest)
+    assert len(set(snapped)) == len(cmap.points)
+
+
 def test_mean_travel_reads_the_matrix_and_falls_back_on_the_diagonal():
     cmap = city_map()
     scenario = Scenario(depot_locations(5))
