@@ -6,7 +6,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from world import graphs
 from world.config import SimulationConfig
@@ -52,6 +51,8 @@ def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
 def t95(n: int) -> float:
     """The two-sided 95 % quantile of Student's t with n - 1 degrees of freedom (a mean over n trials);
     1.96 would claim too much for the few trials of a quick run (4.30 for 3 trials)."""
+    from scipy import stats  # only comparisons need it, and it takes seconds to import
+
     return float(stats.t.ppf(0.975, n - 1)) if n > 1 else math.inf
 
 
