@@ -3,8 +3,7 @@
 It makes a run id and a folder ``logs/<run>/`` (credentials readable by the owner only, the router's
 configuration with the ACL derived from the graph, each role's log), then starts the router and, all
 at once, the recorder, one process per hub (and, for a global-view policy, the fleet planner), and the
-world once the recorder is up, each with its own credentials; the recorder writes ``logs/<run>.mcap``.
-It learns what they do
+world, each with its own credentials; the recorder writes ``logs/<run>.mcap``. It learns what they do
 on the bus itself, as the watcher role (``comms.bus.live``): each router's port from the router's
 admin space (asked over the router's local Unix socket), each role's start from its liveliness token,
 the world's progress from its commits and the results from the results it publishes; it reads no
@@ -235,8 +234,7 @@ class Deployment:
             self.watcher.serve_map(self.live_port)
         router_conf = self.folder / "router.json5"
 
-        # every role at once (the world waits on the bus for the others before its first tick), the
-        # world once the recorder is up: a run stopped at any time after that leaves a finished recording
+        # every role at once: the world waits on the bus for the others before it publishes anything
         self.spawn(acl.RECORDER, ["record", *self._connection(acl.RECORDER), "--out", str(self.mcap),
                                   "--router-config", str(router_conf)])
         for h in sorted(self.faults.proxied_hubs()) if self.faults else ():
@@ -252,7 +250,6 @@ class Deployment:
             self.spawn(acl.PLANNER, ["planner", *self._connection(acl.PLANNER), "--sim-config", str(settings)])
         if self.faults:
             self.injector = FaultInjector(self, self.faults)  # its spares start with the roles
-        self.wait_alive({acl.RECORDER: (1, self.processes[acl.RECORDER])})
         wait_for = [acl.RECORDER, acl.WATCHER] + ([acl.PLANNER] if self.planner else [])
         world_args = ["world", *self._connection(acl.WORLD), "--sim-config", str(settings),
                       "--wait-for", ",".join(wait_for), "--round-timeout", str(self.round_timeout),
@@ -298,7 +295,15 @@ class Deployment:
         return [results[trial] for trial in sorted(results)]
 
     def stop(self) -> None:
-        """Stop every process: hubs, planner and world first, then the recorder, then the routers."""
+        """Stop every process: hubs, planner and world first, then the recorder, then the routers. A
+        recorder still starting is let come up first, so that a run stopped at any time leaves a
+        finished recording."""
+        recorder = self.processes.get(acl.RECORDER)
+        if self.watcher is not None and recorder is not None:
+            deadline = time.monotonic() + self.start_timeout
+            while (not self.watcher.appeared(acl.RECORDER) and recorder.popen.poll() is None
+                   and time.monotonic() < deadline):
+                time.sleep(0.02)
         if self.watcher is not None:
             self.watcher.close()
             self.watcher = None

@@ -7,6 +7,7 @@ run`` asks the router's admin space instead), and runs until SIGINT/SIGTERM.
 
 from __future__ import annotations
 
+import gc
 import json
 
 import zenoh
@@ -25,6 +26,7 @@ def main(conf: zenoh.Config, stop) -> int:
     from comms.bus.session import open_session
 
     session = open_session(conf)
+    gc.freeze()  # as a role's node does when it announces itself (comms.bus.node.Node.announce)
     try:
         print("router: listening on " + " ".join(locators(session)), flush=True)
         while not stop.wait(0.2):
