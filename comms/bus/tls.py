@@ -10,6 +10,9 @@ afterwards (its ACL is fixed when the router opens anyway).
 the file, what would otherwise fail later or silently: a missing, unparsable, expired or not yet valid
 certificate, one not signed by the configured CA, one issued to another role, a key that does not
 belong to its certificate, a key that group or others may read.
+
+``cryptography`` is imported where certificates are made or read: every role's session passes here,
+most of them without TLS.
 """
 
 from __future__ import annotations
@@ -20,15 +23,14 @@ import json
 import socket
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
-from cryptography import x509
-from cryptography.exceptions import InvalidSignature
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from comms.bus.private import private_dir, private_write, public_write, shared_by_others
+
+if TYPE_CHECKING:
+    from cryptography import x509
 
 VALID_DAYS = 30
 SECURE_PROTOCOLS = ("tls", "quic")
@@ -50,10 +52,15 @@ class TlsFiles:
 
 
 def _name(common_name: str) -> x509.Name:
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
     return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
 
 
 def _alt_names(names: list[str]) -> list[x509.GeneralName]:
+    from cryptography import x509
+
     out: list[x509.GeneralName] = []
     for n in names:
         try:
@@ -65,6 +72,11 @@ def _alt_names(names: list[str]) -> list[x509.GeneralName]:
 
 def _issue(ca_key, ca_name: x509.Name, common_name: str, alt_names: list[str], *, server: bool,
            not_before: dt.datetime, not_after: dt.datetime):
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
     key = ec.generate_private_key(ec.SECP256R1())
     usages = [ExtendedKeyUsageOID.CLIENT_AUTH] + ([ExtendedKeyUsageOID.SERVER_AUTH] if server else [])
     builder = (x509.CertificateBuilder()
@@ -82,10 +94,14 @@ def _issue(ca_key, ca_name: x509.Name, common_name: str, alt_names: list[str], *
 
 
 def _pem(cert: x509.Certificate) -> bytes:
+    from cryptography.hazmat.primitives import serialization
+
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
 def _key_pem(key) -> bytes:
+    from cryptography.hazmat.primitives import serialization
+
     return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
 
@@ -96,6 +112,10 @@ def make_run_pki(directory: Path, run: str, roles: list[str], routers: dict[str,
 
     ``routers`` maps each router's name to the host names and addresses clients reach it by. A router's
     certificate serves both its listener and its links to other routers (server and client use)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.asymmetric import ec
+
     private_dir(directory)
     now = now or dt.datetime.now(dt.UTC)
     not_before, not_after = now - dt.timedelta(minutes=5), now + dt.timedelta(days=valid_days)
@@ -136,6 +156,8 @@ def router_tls(files: TlsFiles) -> dict:
 # --- checks -----------------------------------------------------------------------------------------
 
 def _load_cert(path: Path, what: str) -> x509.Certificate:
+    from cryptography import x509
+
     if not path.is_file():
         raise TlsError(f"{path}: {what} does not exist")
     try:
@@ -152,6 +174,8 @@ def _check_dates(path: Path, cert: x509.Certificate, now: dt.datetime) -> None:
 
 
 def common_name(cert: x509.Certificate) -> str:
+    from cryptography.x509.oid import NameOID
+
     names = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
     return str(names[0].value) if names else ""
 
@@ -159,6 +183,9 @@ def common_name(cert: x509.Certificate) -> str:
 def check_identity(ca: Path, cert_path: Path, key_path: Path, *, role: str | None = None,
                    now: dt.datetime | None = None) -> x509.Certificate:
     """Refuse (TlsError) a CA, certificate or key that cannot make a valid mutual TLS identity."""
+    from cryptography.exceptions import InvalidSignature
+    from cryptography.hazmat.primitives import serialization
+
     now = now or dt.datetime.now(dt.UTC)
     ca_cert = _load_cert(ca, "CA certificate")
     _check_dates(ca, ca_cert, now)

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 from collections.abc import Callable
 from operator import attrgetter, itemgetter
 from typing import (
@@ -459,6 +460,7 @@ class Keys:
         return self.proposal(hub) if period is None else f"{self.prefix}/hub/p{period}/{hub}/proposal"
 
     @staticmethod
+    @functools.lru_cache(maxsize=1024)  # a run's keys are few, and every message received asks
     def parse(key: str) -> Key | None:
         """The parts of a key under ``mrta/<run>/`` (None: not such a key)."""
         parts = key.split("/")
@@ -496,16 +498,16 @@ class Keys:
     def misplaced(self, key: str, msg: Wire) -> str | None:
         """Why ``msg`` may not travel on ``key`` (None: it may): a key of another run, a kind the key does
         not carry, a hub's message on another hub's key, a run description of another run."""
-        kind = schema_name(msg)
         parsed = self.parse(key)
         if parsed is None or parsed.run != self.run:
-            return f"misplaced: {kind} outside run {self.run}'s keys"
+            return f"misplaced: {schema_name(msg)} outside run {self.run}'s keys"
         owner = KINDS.get(parsed.path)
         if owner is None or type(msg) is not owner:
-            return f"misplaced: {kind} on a key that carries {schema_name_of(owner) if owner else 'nothing'}"
+            return (f"misplaced: {schema_name(msg)} on a key that carries "
+                    f"{schema_name_of(owner) if owner else 'nothing'}")
         hub = getattr(msg, "hub", None)
         if parsed.hub is not None and str(hub) != parsed.hub:
-            return f"misplaced: {kind} of hub {hub} on hub {parsed.hub[:12]}'s key"
+            return f"misplaced: {schema_name(msg)} of hub {hub} on hub {parsed.hub[:12]}'s key"
         if isinstance(msg, RunInfo) and msg.run != self.run:
             return f"misplaced: RunInfo of run {msg.run[:40]!r} under run {self.run}"
         return None

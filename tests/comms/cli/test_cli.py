@@ -188,7 +188,7 @@ def test_the_command_table_names_every_command_and_its_group():
         assert list(sub.choices) == [name], group
 
 
-HEAVY = ["scipy", "networkx", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+HEAVY = ["scipy", "networkx", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
          "mcap"]
 
 
