@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 from pydantic import Field
 
-from world.scenario import Box, CityMap, city_map
+if TYPE_CHECKING:  # the package tuple travels on the wire: a recorder reads it without numpy or the map
+    import numpy as np
+
+    from world.scenario import Box, CityMap
 
 NonNegative = Annotated[int, Field(ge=0)]  # packages, drones and ticks are numbered from 0
 
@@ -34,6 +36,10 @@ def generate_tasks(
     """``initial`` packages at t = 0, then at each step t < ``arrivals_until`` one more with
     probability ``p_new``. A package revealed at t opens at t + U(w/2, w) and stays open U(w/2, w).
     ``city``: the map whose Halton points the locations snap to (default: the paper's)."""
+    import numpy as np
+
+    from world.scenario import city_map
+
     arrives = rng.random(arrivals_until) < p_new
     reveal = np.concatenate([np.zeros(initial, dtype=int), np.flatnonzero(arrives)])
     n = len(reveal)

@@ -225,6 +225,22 @@ def test_a_role_imports_only_what_it_uses(tmp_path, role, args, absent):
     assert not [m for m in loaded if any(m == a or m.startswith(a + ".") for a in absent)]
 
 
+def test_a_recorder_that_is_up_has_loaded_no_numerical_code(tmp_path):
+    """On its way to recording (not only on a failed connection, where the usage error loads the
+    configuration): the wire's models without numpy, the model or the policies."""
+    router = subprocess.Popen([sys.executable, "-m", "comms.cli", "router", "--listen", "tcp/127.0.0.1:0"],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        where = router.stdout.readline().split("listening on ")[1].split()[0]
+        loaded = _imported("record", "--out", str(tmp_path / "r.mcap"), "--run", "r", "--connect", where,
+                           until="recorder: writing")
+    finally:
+        router.kill()
+        router.wait()
+    assert "comms.recording.recorder" in loaded
+    assert not [m for m in loaded if m.split(".")[0] in ("numpy", "agents", "scipy", "networkx", "cryptography")]
+
+
 def test_run_reports_the_worlds_ticks_per_second(tmp_path):
     out = mrta("run", "--horizon", "20", "--arrivals-until", "10", "--trials", "1", "--json", "--logs", str(tmp_path),
                timeout=180)
