@@ -2,6 +2,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -195,16 +196,19 @@ HEAVY = ["scipy", "networkx", "cryptography", "matplotlib", "foxglove", "comms.c
 def _imported(*args: str, until: str | None = None) -> set[str]:
     """The modules a command's process imported (python -X importtime), until it printed ``until``
     (then it is stopped) or ended."""
-    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        if until is not None:
-            assert proc.stdout.readline().startswith(until)
-            proc.kill()  # what it imported is on stderr already; how it stops is tested elsewhere
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    return {line.split("|")[-1].strip() for line in err.splitlines() if line.startswith("import time:")}
+    # stderr to a file: a pipe nobody reads before ``until`` holds 64 KiB, and a role's imports print more
+    with tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args],
+                                stdout=subprocess.PIPE, stderr=err, text=True)
+        try:
+            if until is not None:
+                assert proc.stdout.readline().startswith(until)
+                proc.kill()  # what it imported is on stderr already; how it stops is tested elsewhere
+            proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        err.seek(0)
+        return {line.split("|")[-1].strip() for line in err if line.startswith("import time:")}
 
 
 @pytest.mark.parametrize("role,args,absent", [
