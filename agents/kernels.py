@@ -103,4 +103,6 @@ EDD = Kernel(edd_respond)
 
 
 def flat(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
+    # writable always: to numba a read-only array is another type, so a kernel would be compiled (or
+    # loaded) twice, once for a hub's shared read-only rows and once for arrays made for a turn
+    return np.require(a, dtype=np.float64, requirements=("C", "W")).reshape(-1)

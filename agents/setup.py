@@ -20,8 +20,9 @@ from world.graphs import DiGraph
 from world.optimum import StepWelfare
 from world.reference import ReferenceCompat
 from world.scenario import Scenario, city_map, depot_locations, package_box
+from world.messages import TickReport
 from world.streams import EpisodeStreams
-from world.tasks import generate_tasks
+from world.tasks import Task, generate_tasks
 from world.world import World, drone_hubs
 
 
@@ -70,6 +71,26 @@ def hub(config: SimulationConfig, trial: int, h: int, *, graph: DiGraph | CommSc
     return Hub(h, scenario(config), graph, policy or make_policy(config),
                turns or schedule(config, graph, trial), config.planner, ties(config, trial), absolute_deadline(config),
                hub_of=drone_hubs(config.drones, config.depots))
+
+
+def warm(config: SimulationConfig, h: int) -> None:
+    """A throwaway hub h takes one turn as large as any of its turns can be (every drone of its own
+    idle, every package a trial can have in reach): what a policy loads at its first large turn
+    (numba's kernel compiled for exactly the arrays a hub's view hands it, SciPy's solver) is loaded
+    now, before a hub process says it is ready, not in the lockstep's first tick. A turn changes
+    nothing outside its hub (a policy holds no state; what the scenario remembers is a pure function
+    of a location). Under a global-view policy the fleet planner plans, not the hub: nothing to do."""
+    scratch = hub(config, 0, h)
+    if scratch.policy.global_view:
+        return
+    where = scenario(config)
+    lat, lon = (float(x) for x in where.hubs[h - 1])
+    cell = int(where.city.snap(lat, lon)[0])
+    reach = config.initial_packages + min(config.arrivals_until, config.horizon)
+    tasks = tuple(Task(k, 0, 0.0, float(config.horizon), lat, lon, cell) for k in range(reach))
+    idle = tuple(d for d, g in enumerate(drone_hubs(config.drones, config.depots)) if g == h)
+    scratch.on_report(TickReport(t=0, hub=h, new_tasks=tasks, arrivals=(), idle=idle))
+    scratch.take_turn(0, 1)
 
 
 def planner(config: SimulationConfig, trial: int, *, policy: Policy | None = None,

@@ -164,6 +164,10 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, hub: int
     faults: list[PolicyError] = []
     try:
         shell = HubNode(node, config, hub)
+        try:
+            setup.warm(config, hub)
+        except PolicyError:
+            pass  # said again, and acted on, at the hub's first real turn
 
         def handle(key: str, msg: wire.Wire) -> None:
             if faults:

@@ -355,6 +355,10 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
     hubs = list(range(1, config.depots + 1))
     maps: MapTopic | None = None
     try:
+        # what the first trial needs, made while the other roles start
+        max_rounds = make_policy(config).max_rounds
+        scenario = setup.scenario(config)
+        first = setup.world(config, 0)
         wait_for_roles(node, {hub_role(h) for h in hubs} | set(wait_for), start_timeout, stop)
         transport: ZenohTransport | None = None
 
@@ -365,8 +369,6 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
         node.subscribe(node.keys.hubs_all, receive)
         liveness = Liveness(node, hubs)
         node.announce()
-        max_rounds = make_policy(config).max_rounds
-        scenario = setup.scenario(config)
         node.publish(node.keys.info, wire.RunInfo(
             run=run, config=config.model_dump_json(), hubs=tuple(map(tuple, scenario.hubs.tolist())),
             edges=tuple(sorted(config.comm_graph().edges))))
@@ -375,7 +377,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
                 hubs_geojson(scenario.hubs, scenario.sensing_radius_km))))
             maps = MapTopic(node, drone_hubs(config.drones, config.depots))
         for trial in range(config.trials):
-            world = setup.world(config, trial)
+            world = first if trial == 0 else setup.world(config, trial)
             transport = ZenohTransport(node, liveness, config, trial, world, round_timeout=round_timeout,
                                        stop=stop, realtime=realtime)
             node.publish(node.keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))

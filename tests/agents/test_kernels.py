@@ -1,6 +1,9 @@
 """The policies' kernels give the same bits compiled (numba) and interpreted (lists), and IBR's
 kernel is Algorithm 1's scan over the marginal contributions U_i(k) as :func:`marginal_gains` defines them."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -82,3 +85,25 @@ def test_episodes_equal_both_ways(monkeypatch, case):
         monkeypatch.setattr(kernels, "MODE", mode)
         results.append(run_episode(config, 0))
     assert results[0].outcomes == results[1].outcomes and results[0].rounds == results[1].rounds
+
+
+@pytest.mark.parametrize("policy", ["ibr", "edd"])
+def test_a_warmed_hub_loads_no_kernel_during_its_trial(policy):
+    """setup.warm makes the compiled kernel a hub process's run needs before the hub is ready: the
+    episode's turns (read-only rows, claimed packages, every size) find it (in a fresh interpreter:
+    another test here may have loaded it already)."""
+    code = f"""
+from agents import kernels, setup
+from agents.registry import load_config
+from comms.local import run_episode
+config = load_config(None, policy={policy!r}, depots=10, drones=100, horizon=40)
+kernel = kernels.{policy.upper()}
+assert kernel.compiled() is not None and not kernel.compiled().signatures
+setup.warm(config, 1)
+warmed = list(kernel.compiled().signatures)
+run_episode(config, 0)
+print(len(warmed), len(kernel.compiled().signatures))
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["1", "1"]
