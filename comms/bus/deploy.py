@@ -229,9 +229,6 @@ class Deployment:
         self._start_routers()
         if self.attach is not None:
             self.attach(self)
-        self.watcher = Watcher(self._watcher_config(self.routers[0]), self.keys)
-        if self.live_port is not None:
-            self.watcher.serve_map(self.live_port)
         router_conf = self.folder / "router.json5"
 
         # every role at once: the world waits on the bus for the others before it publishes anything
@@ -259,6 +256,10 @@ class Deployment:
         if not self.viz:
             world_args.append("--no-viz")
         self.spawn(acl.WORLD, world_args)
+        # the watcher's session while the roles start (it hears the tokens declared before it too)
+        self.watcher = Watcher(self._watcher_config(self.routers[0]), self.keys)
+        if self.live_port is not None:
+            self.watcher.serve_map(self.live_port)
         self.wait_alive({role: (1, self.processes[role]) for role in acl.roles(self.hubs, planner=self.planner)
                          if role != acl.WATCHER})
 
