@@ -11,6 +11,7 @@ restarted hub's first report) are held, a few per key, and read when they may be
 
 from __future__ import annotations
 
+import gc
 import sys
 
 import zenoh
@@ -179,6 +180,10 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, hub: int
                 stop.set()
 
         node.subscribe(node.keys.all, handle)
+        # what the role built to get here lives as long as the process: frozen out of the garbage
+        # collector, whose passes would walk it during the run and again at exit (most of a second
+        # of a hub's exit after SIGTERM)
+        gc.freeze()
         node.announce()
         print(f"hub {hub}: ready", flush=True)
         while not stop.wait(0.2):

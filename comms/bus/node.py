@@ -8,7 +8,6 @@ process at exit). Its configuration from the command line is :mod:`comms.bus.ses
 
 from __future__ import annotations
 
-import gc
 import json
 import signal
 import sys
@@ -88,11 +87,7 @@ class Node:
             self.session.declare_subscriber(key, receive, allowed_origin=zenoh.Locality.REMOTE))
 
     def announce(self) -> None:
-        """Declare this role alive: call after subscribing, so that whoever waits for it can talk to it.
-        What the role built to get here lives as long as the process: it is frozen out of the garbage
-        collector, whose full passes would otherwise walk it during the run and again at exit (half
-        a second of a hub's exit)."""
-        gc.freeze()
+        """Declare this role alive: call after subscribing, so that whoever waits for it can talk to it."""
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
 
     def reject(self, key: str, reason: str) -> None:

@@ -8,6 +8,7 @@ packages in the hub's region and its idle drones), plans for the whole fleet wit
 
 from __future__ import annotations
 
+import gc
 import queue
 
 import zenoh
@@ -27,6 +28,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
     hub_of = drone_hubs(config.drones, n_hubs)
     try:
         node.subscribe(node.keys.all, lambda key, msg: inbox.put((key, msg)))
+        gc.freeze()  # as a hub does once it is set up (comms.bus.hub_node.main)
         node.announce()
         print("planner: ready", flush=True)
         trial, planner, planned = None, None, -1

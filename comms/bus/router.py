@@ -26,7 +26,7 @@ def main(conf: zenoh.Config, stop) -> int:
     from comms.bus.session import open_session
 
     session = open_session(conf)
-    gc.freeze()  # as a role's node does when it announces itself (comms.bus.node.Node.announce)
+    gc.freeze()  # as every role does once it is set up (comms.bus.hub_node.main says why)
     try:
         print("router: listening on " + " ".join(locators(session)), flush=True)
         while not stop.wait(0.2):

@@ -9,6 +9,7 @@ by the wall clock. Under a graph schedule it announces each period on ``P/world/
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import queue
@@ -368,6 +369,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
 
         node.subscribe(node.keys.hubs_all, receive)
         liveness = Liveness(node, hubs)
+        gc.freeze()  # as a hub does once it is set up (comms.bus.hub_node.main)
         node.announce()
         node.publish(node.keys.info, wire.RunInfo(
             run=run, config=config.model_dump_json(), hubs=tuple(map(tuple, scenario.hubs.tolist())),

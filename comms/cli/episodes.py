@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -92,6 +93,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGINT, lambda signum, frame: deployment.interrupted.set())
     try:
         with deployment:
+            gc.freeze()  # as every role does once it is set up (comms.bus.hub_node.main says why)
             if deployment.live is not None:
                 print(f"mrta run: Foxglove live view on ws://127.0.0.1:{deployment.live.port} "
                       "(open it in Foxglove: topics /map/hubs and /map/run)", file=sys.stderr)

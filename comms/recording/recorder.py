@@ -18,6 +18,7 @@ carries its digest (:mod:`comms.recording.metadata`).
 from __future__ import annotations
 
 import collections
+import gc
 import json
 import sys
 import threading
@@ -160,6 +161,7 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
     thread.start()
     try:
         subscriber = node.session.declare_subscriber(node.keys.all, receive)
+        gc.freeze()  # as a hub does once it is set up (comms.bus.hub_node.main)
         node.announce()
         print(f"recorder: writing {out}", flush=True)
         while not stop.wait(0.2):
