@@ -17,10 +17,10 @@ from agents.ties import TieRule
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.graphs import DiGraph
+from world.messages import TickReport
 from world.optimum import StepWelfare
 from world.reference import ReferenceCompat
 from world.scenario import Scenario, city_map, depot_locations, package_box
-from world.messages import TickReport
 from world.streams import EpisodeStreams
 from world.tasks import Task, generate_tasks
 from world.world import World, drone_hubs
