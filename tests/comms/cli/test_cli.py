@@ -2,6 +2,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -188,28 +189,30 @@ def test_the_command_table_names_every_command_and_its_group():
         assert list(sub.choices) == [name], group
 
 
-# (a hub and the world still import scipy.optimize: the policy registry imports every policy, Hungarian's too)
-HEAVY = ["scipy.stats", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+HEAVY = ["scipy", "networkx", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
          "mcap"]
 
 
 def _imported(*args: str, until: str | None = None) -> set[str]:
     """The modules a command's process imported (python -X importtime), until it printed ``until``
     (then it is stopped) or ended."""
-    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        if until is not None:
-            assert proc.stdout.readline().startswith(until)
-            proc.kill()  # what it imported is on stderr already; how it stops is tested elsewhere
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    return {line.split("|")[-1].strip() for line in err.splitlines() if line.startswith("import time:")}
+    # stderr to a file: a pipe nobody reads before ``until`` holds 64 KiB, and a role's imports print more
+    with tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "comms.cli", *args],
+                                stdout=subprocess.PIPE, stderr=err, text=True)
+        try:
+            if until is not None:
+                assert proc.stdout.readline().startswith(until)
+                proc.kill()  # what it imported is on stderr already; how it stops is tested elsewhere
+            proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        err.seek(0)
+        return {line.split("|")[-1].strip() for line in err if line.startswith("import time:")}
 
 
 @pytest.mark.parametrize("role,args,absent", [
-    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "networkx", "pydantic", "scipy", *HEAVY]),
+    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "pydantic", *HEAVY]),
     ("hub", ["--hub", "1"], HEAVY),
     ("world", [], HEAVY),
     ("record", ["--out", "never.mcap"], ["agents", *HEAVY[:-1]]),
@@ -224,6 +227,22 @@ def test_a_role_imports_only_what_it_uses(tmp_path, role, args, absent):
     assert {"router": "comms.bus.router", "hub": "comms.bus.hub_node", "world": "comms.bus.world_node",
             "record": "comms.recording.recorder"}[role] in loaded
     assert not [m for m in loaded if any(m == a or m.startswith(a + ".") for a in absent)]
+
+
+def test_a_recorder_that_is_up_has_loaded_no_numerical_code(tmp_path):
+    """On its way to recording (not only on a failed connection, where the usage error loads the
+    configuration): the wire's models without numpy, the model or the policies."""
+    router = subprocess.Popen([sys.executable, "-m", "comms.cli", "router", "--listen", "tcp/127.0.0.1:0"],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        where = router.stdout.readline().split("listening on ")[1].split()[0]
+        loaded = _imported("record", "--out", str(tmp_path / "r.mcap"), "--run", "r", "--connect", where,
+                           until="recorder: writing")
+    finally:
+        router.kill()
+        router.wait()
+    assert "comms.recording.recorder" in loaded
+    assert not [m for m in loaded if m.split(".")[0] in ("numpy", "agents", "scipy", "networkx", "cryptography")]
 
 
 def test_run_reports_the_worlds_ticks_per_second(tmp_path):
