@@ -23,6 +23,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
+import networkx as nx
 import numpy as np
 
 from agents.infoset import Columns, TaskBook, read_only
@@ -30,7 +31,6 @@ from agents.policy import IDLE, HubView, Policy
 from agents.schedule import TurnSchedule
 from agents.ties import TieRule
 from world.comm_schedule import CommSchedule
-from world.graphs import DiGraph
 from world.messages import Commit, HubStatus, Proposal, TickReport
 from world.scenario import Scenario
 from world.travel import Spread
@@ -43,7 +43,7 @@ Choices = tuple[tuple[int, int], ...]
 
 
 class Hub:
-    def __init__(self, hub: int, scenario: Scenario, graph: DiGraph | CommSchedule, policy: Policy,
+    def __init__(self, hub: int, scenario: Scenario, graph: nx.DiGraph | CommSchedule, policy: Policy,
                  schedule: TurnSchedule, spread: Spread, ties: TieRule = TieRule(),
                  absolute_deadline: bool = False, *, hub_of: Sequence[int]) -> None:
         """``hub_of``: each drone's hub (drone 0, 1, ...)."""

@@ -17,10 +17,10 @@ the order within each hub are uniformly random.
 
 from __future__ import annotations
 
+import networkx as nx
 import numpy as np
 
 from world.comm_schedule import CommSchedule
-from world.graphs import DiGraph
 from world.streams import counter_uniform_words, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
@@ -30,7 +30,7 @@ _GROUPED: dict[tuple, dict] = {}
 
 
 class TurnSchedule:
-    def __init__(self, graph: DiGraph | CommSchedule, key: int) -> None:
+    def __init__(self, graph: nx.DiGraph | CommSchedule, key: int) -> None:
         self._comm = CommSchedule.of(graph)
         self._hubs = list(self._comm.hubs)
         self._key = key

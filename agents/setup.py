@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import functools
 
+import networkx as nx
+
 from agents.central import CentralPlanner
 from agents.hub import Hub
 from agents.policy import Policy
@@ -16,7 +18,6 @@ from agents.schedule import TurnSchedule
 from agents.ties import TieRule
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
-from world.graphs import DiGraph
 from world.messages import TickReport
 from world.optimum import StepWelfare
 from world.reference import ReferenceCompat
@@ -57,7 +58,7 @@ def step_welfare(config: SimulationConfig, world: World) -> StepWelfare | None:
     return StepWelfare.of(world, config.planner) if config.poa else None
 
 
-def schedule(config: SimulationConfig, graph: DiGraph | CommSchedule, trial: int) -> TurnSchedule:
+def schedule(config: SimulationConfig, graph: nx.DiGraph | CommSchedule, trial: int) -> TurnSchedule:
     return TurnSchedule(graph, EpisodeStreams.of(config.seed, trial).schedule_key)
 
 
@@ -65,7 +66,7 @@ def ties(config: SimulationConfig, trial: int) -> TieRule:
     return TieRule(config.ties, EpisodeStreams.of(config.seed, trial).ties_key)
 
 
-def hub(config: SimulationConfig, trial: int, h: int, *, graph: DiGraph | CommSchedule | None = None,
+def hub(config: SimulationConfig, trial: int, h: int, *, graph: nx.DiGraph | CommSchedule | None = None,
         policy: Policy | None = None, turns: TurnSchedule | None = None) -> Hub:
     graph = graph if graph is not None else config.comm_schedule()
     return Hub(h, scenario(config), graph, policy or make_policy(config),

@@ -54,7 +54,8 @@ from comms.local import Episode, HubsInProcess
 from world.clock import run_world
 from world.config import ConfigError, SimulationConfig
 from world.messages import ArrivalOutcome, TickReport
-from world.world import EpisodeResult, drone_hubs
+from world.results import EpisodeResult
+from world.world import drone_hubs
 
 _STOP = object()  # sent to the worker: the episode is abandoned (reset or close)
 

@@ -10,6 +10,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import networkx as nx
+
 from agents import setup
 from agents.central import CentralPlanner
 from agents.hub import Hub
@@ -20,9 +22,9 @@ from comms.cluster import Executor, LocalPool
 from world.clock import Transport, run_world
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
-from world.graphs import DiGraph
 from world.messages import Commit, Proposal, TickReport
-from world.world import EpisodeResult, World
+from world.results import EpisodeResult
+from world.world import World
 
 
 class HubsInProcess:
@@ -30,7 +32,7 @@ class HubsInProcess:
     and the world, nobody else (what the router's ACL does on Zenoh). Hubs of one phase compute their
     proposals before any of them is delivered, as separate processes would."""
 
-    def __init__(self, graph: DiGraph | CommSchedule, hubs: dict[int, Hub], schedule: TurnSchedule) -> None:
+    def __init__(self, graph: nx.DiGraph | CommSchedule, hubs: dict[int, Hub], schedule: TurnSchedule) -> None:
         self._hubs = hubs
         self._schedule = schedule
         self._comm = CommSchedule.of(graph)
@@ -83,7 +85,7 @@ class FleetInProcess(HubsInProcess):
     for its own drones, as the hub and planner processes do on Zenoh. The planner takes its rounds
     itself: its answer is final (one round of the world's)."""
 
-    def __init__(self, graph: DiGraph | CommSchedule, hubs: dict[int, Hub], schedule: TurnSchedule,
+    def __init__(self, graph: nx.DiGraph | CommSchedule, hubs: dict[int, Hub], schedule: TurnSchedule,
                  planner: CentralPlanner) -> None:
         super().__init__(graph, hubs, schedule)
         self._planner = planner

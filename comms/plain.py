@@ -15,8 +15,9 @@ import time
 
 from agents import setup
 from world.config import SimulationConfig
+from world.results import PackageOutcome
 from world.streams import EpisodeStreams, counter_uniform, counter_uniform_array, pack
-from world.world import PackageOutcome, drone_hubs
+from world.world import drone_hubs
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2  # the turn schedule's counters (comms/protocol.py)
 _OUTBOUND, _RETURN = 0, 1  # the world's travel-sample counters (world/world.py)

@@ -38,7 +38,8 @@ from dataclasses import dataclass
 
 from ortools.sat.python import cp_model
 
-from world.world import EpisodeResult, World, trip
+from world.results import EpisodeResult
+from world.world import World, trip
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,8 @@ from typing import Protocol
 from world.comm_schedule import CommSchedule
 from world.messages import Commit, Proposal, TickReport
 from world.optimum import StepWelfare
-from world.world import EpisodeResult, World
+from world.results import EpisodeResult
+from world.world import World
 
 
 class Transport(Protocol):

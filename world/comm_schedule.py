@@ -22,6 +22,7 @@ import bisect
 from dataclasses import dataclass
 from typing import Any
 
+import networkx as nx
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from world import graphs
@@ -62,7 +63,7 @@ class Period:
     index: int
     start: int
     end: int | None  # exclusive; None: to the end of the episode
-    graph: graphs.DiGraph
+    graph: nx.DiGraph
     gamma: int
 
     @property
@@ -81,11 +82,11 @@ class CommSchedule:
         self._observers = [{h: frozenset(p.graph.predecessors(h)) for h in self.hubs} for p in periods]
 
     @classmethod
-    def fixed(cls, graph: graphs.DiGraph) -> CommSchedule:
+    def fixed(cls, graph: nx.DiGraph) -> CommSchedule:
         return cls([Period(0, 0, None, graph, graphs.gamma(graph))])
 
     @classmethod
-    def of(cls, graph: graphs.DiGraph | CommSchedule) -> CommSchedule:
+    def of(cls, graph: nx.DiGraph | CommSchedule) -> CommSchedule:
         return graph if isinstance(graph, CommSchedule) else cls.fixed(graph)
 
     @property
@@ -113,7 +114,7 @@ class CommSchedule:
         return [self.gamma_at(t) for t in range(horizon)]
 
 
-def build(base: graphs.DiGraph, entries: tuple[ScheduleEntry, ...], *, horizon: int,
+def build(base: nx.DiGraph, entries: tuple[ScheduleEntry, ...], *, horizon: int,
           undirected: bool = False) -> CommSchedule:
     """The schedule of a configuration: its graph from tick 0, then each entry's change."""
     n_hubs = base.number_of_nodes()

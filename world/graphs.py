@@ -10,18 +10,15 @@ The edge-removal series ``gammaK`` starts from the complete graph and removes, i
 ``gammaK`` has gamma exactly K (``gammaH`` is the empty graph). The paper's text writes the third
 removal as 3->4; under the paper's own edge semantics that removal leaves gamma at 3, while 4->3 (what
 the paper's public code removes) gives 4.
-
-A graph is a :class:`DiGraph`: the few methods of networkx's ``DiGraph`` the model uses, with the same
-names and iteration order (networkx cost every process that reads a configuration a third of a second
-to import).
 """
 
 from __future__ import annotations
 
 import itertools
 import re
-from collections.abc import Iterable
 from pathlib import Path
+
+import networkx as nx
 
 from world import files
 
@@ -33,85 +30,19 @@ class GraphError(ValueError):
     """A graph specification that names no graph, or a hub that does not exist."""
 
 
-Edge = tuple[int, int]
-
-
-class DiGraph:
-    """Directed edges between hubs; nodes, and each node's successors and predecessors, in the order
-    they were added."""
-
-    def __init__(self) -> None:
-        self._succ: dict[int, dict[int, None]] = {}
-        self._pred: dict[int, dict[int, None]] = {}
-
-    @property
-    def nodes(self) -> list[int]:
-        return list(self._succ)
-
-    @property
-    def edges(self) -> list[Edge]:
-        return [(a, b) for a, succ in self._succ.items() for b in succ]
-
-    def add_nodes_from(self, nodes: Iterable[int]) -> None:
-        for n in nodes:
-            self._succ.setdefault(n, {})
-            self._pred.setdefault(n, {})
-
-    def add_edge(self, a: int, b: int) -> None:
-        self.add_nodes_from((a, b))
-        self._succ[a][b] = None
-        self._pred[b][a] = None
-
-    def add_edges_from(self, edges: Iterable[Edge]) -> None:
-        for a, b in edges:
-            self.add_edge(a, b)
-
-    def remove_edge(self, a: int, b: int) -> None:
-        """Remove an edge that exists (KeyError otherwise)."""
-        del self._succ[a][b]
-        del self._pred[b][a]
-
-    def remove_edges_from(self, edges: Iterable[Edge]) -> None:
-        """Remove those of the edges that exist."""
-        for a, b in edges:
-            if self.has_edge(a, b):
-                self.remove_edge(a, b)
-
-    def has_edge(self, a: int, b: int) -> bool:
-        return b in self._succ.get(a, ())
-
-    def successors(self, n: int) -> list[int]:
-        return list(self._succ[n])
-
-    def predecessors(self, n: int) -> list[int]:
-        return list(self._pred[n])
-
-    def number_of_nodes(self) -> int:
-        return len(self._succ)
-
-    def number_of_edges(self) -> int:
-        return sum(map(len, self._succ.values()))
-
-    def copy(self) -> DiGraph:
-        out = DiGraph()
-        out._succ = {n: dict(succ) for n, succ in self._succ.items()}
-        out._pred = {n: dict(pred) for n, pred in self._pred.items()}
-        return out
-
-
-def complete(n_hubs: int) -> DiGraph:
+def complete(n_hubs: int) -> nx.DiGraph:
     g = empty(n_hubs)
     g.add_edges_from(itertools.permutations(range(1, n_hubs + 1), 2))
     return g
 
 
-def empty(n_hubs: int) -> DiGraph:
-    g = DiGraph()
+def empty(n_hubs: int) -> nx.DiGraph:
+    g: nx.DiGraph = nx.DiGraph()
     g.add_nodes_from(range(1, n_hubs + 1))
     return g
 
 
-def star(n_hubs: int, centre: int = 1) -> DiGraph:
+def star(n_hubs: int, centre: int = 1) -> nx.DiGraph:
     g = empty(n_hubs)
     for h in g.nodes:
         if h != centre:
@@ -119,7 +50,7 @@ def star(n_hubs: int, centre: int = 1) -> DiGraph:
     return g
 
 
-def ring(n_hubs: int) -> DiGraph:
+def ring(n_hubs: int) -> nx.DiGraph:
     g = empty(n_hubs)
     if n_hubs > 1:
         for h in range(1, n_hubs + 1):
@@ -134,7 +65,7 @@ def removal_sequence(n_hubs: int) -> list[tuple[int, int]]:
     return seq[: max(n_hubs - 2, 0)]
 
 
-def gamma_series(n_hubs: int, k: int) -> DiGraph:
+def gamma_series(n_hubs: int, k: int) -> nx.DiGraph:
     """The series' graph with gamma = k (1 = complete, n_hubs = empty)."""
     if not 1 <= k <= n_hubs:
         raise GraphError(f"gamma{k} needs 1 <= {k} <= {n_hubs} (the number of hubs)")
@@ -145,7 +76,7 @@ def gamma_series(n_hubs: int, k: int) -> DiGraph:
     return g
 
 
-def undirected(g: DiGraph) -> DiGraph:
+def undirected(g: nx.DiGraph) -> nx.DiGraph:
     """Every edge in both directions."""
     out = g.copy()
     out.add_edges_from((b, a) for a, b in g.edges)
@@ -155,7 +86,7 @@ def undirected(g: DiGraph) -> DiGraph:
 _HUB = re.compile(r"[0-9]{1,9}")
 
 
-def from_edge_list(text: str, n_hubs: int, source: str = "edge list") -> DiGraph:
+def from_edge_list(text: str, n_hubs: int, source: str = "edge list") -> nx.DiGraph:
     """Edges ``h1 h2`` (or ``h1,h2`` or ``h1 -> h2``), one per line; ``#`` starts a comment. A line that
     is not an edge is named by its number only (the file may not be an edge list at all, and its
     content is not repeated)."""
@@ -180,7 +111,7 @@ def from_edge_list(text: str, n_hubs: int, source: str = "edge list") -> DiGraph
 MAX_HUBS = 10_000
 
 
-def build(spec: str, n_hubs: int, *, make_undirected: bool = False) -> DiGraph:
+def build(spec: str, n_hubs: int, *, make_undirected: bool = False) -> nx.DiGraph:
     """A graph from its name (complete, star, ring, empty, gammaK) or an edge-list file's path."""
     if not 1 <= n_hubs <= MAX_HUBS:
         raise GraphError(f"a graph needs 1..{MAX_HUBS} hubs, not {n_hubs}")
@@ -208,21 +139,21 @@ def build(spec: str, n_hubs: int, *, make_undirected: bool = False) -> DiGraph:
     return undirected(g) if make_undirected else g
 
 
-def observed(g: DiGraph, hub: int) -> frozenset[int]:
+def observed(g: nx.DiGraph, hub: int) -> frozenset[int]:
     """The hubs whose decisions ``hub`` observes (itself excluded)."""
     return frozenset(g.successors(hub))
 
 
-def observers(g: DiGraph, hub: int) -> frozenset[int]:
+def observers(g: nx.DiGraph, hub: int) -> frozenset[int]:
     """The hubs that observe ``hub`` (itself excluded): who hears its decisions."""
     return frozenset(g.predecessors(hub))
 
 
-def is_complete(g: DiGraph) -> bool:
+def is_complete(g: nx.DiGraph) -> bool:
     n = g.number_of_nodes()
     return g.number_of_edges() == n * (n - 1)
 
 
-def gamma(g: DiGraph) -> int:
+def gamma(g: nx.DiGraph) -> int:
     """The information group number: distinct closed observed-sets."""
     return len({frozenset(g.successors(h)) | {h} for h in g.nodes})

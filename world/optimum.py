@@ -42,9 +42,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from world.results import Step
 from world.tasks import Task
 from world.travel import Spread, inverse_half_width, prepared_cdf
-from world.world import Step
 
 
 def poa_bound(gamma: int) -> float:

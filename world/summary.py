@@ -10,7 +10,7 @@ import numpy as np
 from world import graphs
 from world.config import SimulationConfig
 from world.optimum import poa_bound, poa_summary
-from world.world import EpisodeResult
+from world.results import EpisodeResult
 
 
 def mean_sem(values) -> tuple[float, float]:

@@ -54,9 +54,10 @@ from comms.bus.private import private_dir, private_write
 from comms.bus.tls import UNIX_SOCKET, TlsFiles, client_tls, router_tls
 
 if TYPE_CHECKING:  # the model's types: a router's process imports none of the model
+    import networkx as nx
+
     from comms.bus.wire import Keys
     from world.comm_schedule import CommSchedule
-    from world.graphs import DiGraph
 
 SCOUTING_OFF = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
 WORLD, RECORDER, PLANNER, WATCHER = "world", "recorder", "planner", "watcher"
@@ -116,7 +117,7 @@ MESSAGES = ["put", "delete", "declare_subscriber", "query", "declare_queryable",
 DECLARATIONS = ["declare_subscriber", "declare_liveliness_subscriber", "declare_queryable"]
 
 
-def access_control(graph: DiGraph | CommSchedule, keys: Keys, *, planner: bool, tls: bool = False,
+def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: bool, tls: bool = False,
                    peers: Sequence[str] = ()) -> dict:
     """The ACL of one router, for a graph or a graph schedule; ``tls``: subjects also matched on
     certificate common names; ``peers``: the other routers of a run with sites (see the module's docstring)."""
@@ -188,7 +189,7 @@ def _periods(comm: CommSchedule) -> list[int | None]:
     return list(range(len(comm.periods))) if comm.scheduled else [None]
 
 
-def router_config(graph: DiGraph | CommSchedule, keys: Keys, dictionary_file: Path | str, *, planner: bool,
+def router_config(graph: nx.DiGraph | CommSchedule, keys: Keys, dictionary_file: Path | str, *, planner: bool,
                   listen: str | None = None, tls: TlsFiles | None = None, peers: Sequence[str] = (),
                   connect: Sequence[str] = (), login: tuple[str, str] | None = None) -> dict:
     """A complete Zenoh router configuration for one run. With ``tls`` it listens on ``tls/`` and

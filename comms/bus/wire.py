@@ -6,7 +6,7 @@ schema (``application/json;Proposal``), under one prefix per run so that runs ne
 
 The messages of a tick are defined once, as the named tuples of :mod:`world.messages` (and
 :class:`world.tasks.Task`) whose annotations carry their bounds, and so are a trial's results
-(:class:`world.world.EpisodeResult`); :func:`derived` makes each one's model from them
+(:class:`world.results.EpisodeResult`); :func:`derived` makes each one's model from them
 (``TickReportMsg`` = the trial, the fields of ``TickReport``, the previous commit), and
 ``Model.of(trial, core)`` / ``msg.core()`` convert, so adding a field is one line in the core type.
 
@@ -73,8 +73,8 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model, model
 
 from world import messages as m
 from world.messages import HubId, Positive, Round, Seconds
+from world.results import EpisodeResult, PackageOutcome
 from world.tasks import NonNegative, Task
-from world.world import EpisodeResult, PackageOutcome
 
 PREFIX = "mrta"
 RAW = "application/octet-stream"

@@ -22,7 +22,7 @@ from comms.experiments.sweep import Cell
 from world import graphs
 from world.config import SimulationConfig
 from world.optimum import poa_summary
-from world.world import EpisodeResult
+from world.results import EpisodeResult
 
 if TYPE_CHECKING:  # world.clairvoyant needs OR-Tools (the optimum extra), which reading a table does not
     from world.clairvoyant import Clairvoyant

@@ -32,7 +32,8 @@ from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
-from world.world import EpisodeResult, World, drone_hubs
+from world.results import EpisodeResult
+from world.world import World, drone_hubs
 
 
 @dataclass

@@ -53,15 +53,3 @@ def test_unknown_graph_and_out_of_range_gamma():
         graphs.build("tree", 5)
     with pytest.raises(graphs.GraphError):
         graphs.build("gamma6", 5)
-
-
-def test_a_graph_keeps_the_order_edges_were_added_and_a_copy_is_its_own():
-    g = graphs.empty(4)
-    g.add_edges_from([(3, 1), (1, 4), (1, 2), (2, 1)])
-    assert g.nodes == [1, 2, 3, 4] and g.edges == [(1, 4), (1, 2), (2, 1), (3, 1)]
-    assert g.successors(1) == [4, 2] and g.predecessors(1) == [3, 2] and g.number_of_edges() == 4
-    copy = g.copy()
-    copy.remove_edges_from([(1, 4), (4, 1)])  # an absent edge is passed over
-    assert not copy.has_edge(1, 4) and g.has_edge(1, 4) and copy.predecessors(4) == [] and g.predecessors(4) == [1]
-    with pytest.raises(KeyError):
-        copy.remove_edge(1, 4)

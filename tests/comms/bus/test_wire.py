@@ -10,8 +10,8 @@ from comms.bus.acl import access_control, router_config
 from world import messages as m
 from world.graphs import build
 from world.messages import Arrival, ArrivalOutcome, TickReport
+from world.results import EpisodeResult, PackageOutcome
 from world.tasks import Task
-from world.world import EpisodeResult, PackageOutcome
 
 ENC = "application/json;"
 
@@ -288,8 +288,7 @@ def test_router_config_is_complete_and_json():
     assert "planner" in text and json.loads(text) == conf
 
 
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 SCHEMAS = st.sampled_from(sorted(wire.MODELS) + ["Nope", ""])
 JSONISH = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),

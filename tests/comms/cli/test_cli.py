@@ -189,7 +189,7 @@ def test_the_command_table_names_every_command_and_its_group():
         assert list(sub.choices) == [name], group
 
 
-HEAVY = ["scipy", "networkx", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+HEAVY = ["scipy", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
          "mcap"]
 
 
@@ -212,7 +212,7 @@ def _imported(*args: str, until: str | None = None) -> set[str]:
 
 
 @pytest.mark.parametrize("role,args,absent", [
-    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "pydantic", *HEAVY]),
+    ("router", ["--listen", "tcp/127.0.0.1:0"], ["agents", "world", "numpy", "networkx", "pydantic", *HEAVY]),
     ("hub", ["--hub", "1"], HEAVY),
     ("world", [], HEAVY),
     ("record", ["--out", "never.mcap"], ["agents", *HEAVY[:-1]]),
