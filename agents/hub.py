@@ -71,8 +71,7 @@ class Hub:
         self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
-        """Take the tick's report; returns the status to publish to observers, if the policy reads
-        statuses (only one that plans for peers does: the others would only pay for the messages)."""
+        """Take the tick's report; returns the status to publish to observers (:meth:`status`)."""
         self.t = report.t
         if self._scheduled and self._comm.period(report.t) != self._period:
             self._period = self._comm.period(report.t)
@@ -92,9 +91,23 @@ class Hub:
         self._cols = None
         self._plannable = None
         self.last_round = 0
+        return self.status(report)
+
+    def status(self, report: TickReport) -> HubStatus | None:
+        """The status to publish with this report, if the policy reads statuses (only one that plans
+        for peers does: the others would only pay for the messages)."""
         if not self.policy.plans_for_peers:
             return None
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
+
+    def at_rest(self, report: TickReport) -> bool:
+        """Whether taking this report would change nothing this hub does: it could not plan at its
+        last report, and this one brings no package, no attempt, no absence and the same idle drones.
+        What it knows only expires as time passes, so it still cannot plan: its turns are empty and
+        what it would hear it would never read (a transport may leave such a tick out; the in-process
+        one does, a hub process takes every report)."""
+        return (self._plannable is False and not report.new_tasks and not report.attempted and not report.absent
+                and report.idle == self._idle)
 
     def observed_at(self, t: int) -> frozenset[int]:
         """The hubs this hub observes at tick t (the graph in force then)."""

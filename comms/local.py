@@ -1,7 +1,12 @@
 """The in-process transport: the world's clock (:func:`world.clock.run_world`) and the hubs in one
-process, messages passed as objects, and trials spread over the cores. An empty proposal is not
-delivered to observers: a turn reads a missing proposal as an empty one, and only a hub process waits
-for it (:meth:`agents.hub.Hub.ready`)."""
+process, messages passed as objects, and trials spread over the cores.
+
+Only what can change an outcome is done. A hub at rest (:meth:`agents.hub.Hub.at_rest`: it could not
+plan at its last report, and the new one brings nothing new) is not handed its report; of the hubs
+that took it, only those that can plan take turns, and only they hear statuses and proposals. A hub
+left out would have proposed nothing in every round, and the world reads a missing proposal as an
+empty one; an empty proposal is not delivered either, for the same reason (only a hub process waits
+for it: :meth:`agents.hub.Hub.ready`). A hub process on Zenoh does all of it, with the same outcomes."""
 
 from __future__ import annotations
 
@@ -39,42 +44,60 @@ class HubsInProcess:
         self._by_period = [{h: [hubs[g] for g in sorted(self._comm.observers(h, k))] for h in self._comm.hubs}
                            for k in range(len(self._comm.periods))]
         self._observers = self._by_period[0]
-        self._quiet = False  # this tick: no hub can plan
+        self._statuses = any(hub.policy.plans_for_peers for hub in hubs.values())
+        self._took: list[Hub] = []  # the hubs that took this tick's report
+        self._planning: dict[int, Hub] = {}  # ... and can plan: they take the turns
 
     def send_reports(self, reports: list[TickReport]) -> None:
         if self._comm.scheduled:
             self._observers = self._by_period[self._comm.period(reports[0].t)]
-        quiet = True
+        took: list[Hub] = []
+        planning: dict[int, Hub] = {}
+        statuses = []
         for report in reports:
             hub = self._hubs[report.hub]
-            status = hub.on_report(report)
+            if hub.at_rest(report):
+                status = hub.status(report) if self._statuses else None
+            else:
+                status = hub.on_report(report)
+                took.append(hub)
+                if self._plans(hub, report.t):
+                    planning[hub.hub] = hub
             if status is not None:
-                for observer in self._observers[status.hub]:
+                statuses.append(status)
+        self._took, self._planning = took, planning
+        for status in statuses:
+            for observer in self._observers[status.hub]:
+                if observer.hub in planning:
                     observer.on_status(status)
-            if quiet and report.idle and hub.can_plan(report.t):
-                quiet = False
-        self._quiet = quiet
+
+    def _plans(self, hub: Hub, t: int) -> bool:
+        """Whether a hub that took its report takes this tick's turns (and hears its peers)."""
+        return hub.can_plan(t)
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        if self._quiet:  # no hub has an idle drone and a package: every turn is empty, in any order
-            return {h: self._deliver(hub.take_turn(t, r)) for h, hub in self._hubs.items()}
+        planning = self._planning
+        if len(planning) < 2:  # nobody (most ticks) or one hub: the order of turns does not matter
+            return {h: self._deliver(hub.take_turn(t, r)) for h, hub in planning.items()}
         heard = {}
         for phase in self._schedule.phases(t, r):
-            for proposal in [self._hubs[h].take_turn(t, r) for h in phase]:
+            for proposal in [planning[h].take_turn(t, r) for h in phase if h in planning]:
                 heard[proposal.hub] = self._deliver(proposal)
         return heard
 
     def _deliver(self, proposal: Proposal) -> Proposal:
         if proposal.choices:
+            planning = self._planning
             for hub in self._observers[proposal.hub]:
-                hub.on_proposal(proposal)
+                if hub.hub in planning:
+                    hub.on_proposal(proposal)
         return proposal
 
     def next_round(self, t: int, r: int) -> None:
         pass
 
     def commit(self, commit: Commit) -> None:
-        for hub in self._hubs.values():
+        for hub in self._took:
             hub.on_commit(commit)
 
 

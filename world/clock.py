@@ -24,7 +24,8 @@ class Transport(Protocol):
     def send_reports(self, reports: list[TickReport]) -> None: ...
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
-        """Every live hub's round-r proposal of tick t (waiting for them as needed)."""
+        """Every live hub's round-r proposal of tick t (waiting for them as needed); a hub whose
+        proposals are empty in every round of the tick may be left out (missing reads as empty)."""
         ...
 
     def next_round(self, t: int, r: int) -> None: ...
@@ -51,29 +52,33 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
     step_times: list[float] = []
     gammas = comm.gammas(horizon) if comm is not None else []
     rounds_used: list[int] = []
+    t = 0
+    planning = 0.0
+    proposals: dict[int, Proposal] = {}
+
+    def round_(r: int) -> bool:  # round r of tick t
+        nonlocal planning, proposals
+        if r > 1:
+            transport.next_round(t, r)
+        before, proposals = proposals, transport.proposals(t, r)
+        changed = False
+        for h, p in proposals.items():
+            planning += p.planning_s
+            if not changed and p.choices != (before[h].choices if h in before else ()):
+                changed = True
+        return changed
+
     for t in range(horizon):
         reports = world.begin_tick(t)
         transport.send_reports(reports)
         planning = 0.0
-        proposals: dict[int, Proposal] = {}
-
-        def round_(r: int, t: int = t) -> bool:  # called in this tick only
-            nonlocal planning, proposals
-            if r > 1:
-                transport.next_round(t, r)
-            before, proposals = proposals, transport.proposals(t, r)
-            changed = False
-            for h, p in proposals.items():
-                planning += p.planning_s
-                if not changed and p.choices != (before[h].choices if h in before else ()):
-                    changed = True
-            return changed
-
+        proposals = {}
         rounds = settle(round_, max_rounds)
         idle = world.idle_drones(t) if welfare is not None else ()
-        for h, proposal in sorted(proposals.items()):
-            if proposal.choices:
-                world.dispatch(t, h, proposal.choices)
+        if proposals:
+            for h, proposal in sorted(proposals.items()):
+                if proposal.choices:
+                    world.dispatch(t, h, proposal.choices)
         if welfare is not None:
             welfare.record(t, idle, {d: world.flights[d].task for d in idle
                                      if d in world.flights and world.flights[d].depart == t})

@@ -20,6 +20,7 @@ when the world dispatched a drone to it, whatever a peer's proposal said.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Annotated
@@ -35,6 +36,7 @@ from world.tasks import NonNegative, Task
 from world.travel import Spread, sample_one
 
 OUTBOUND, RETURN = 0, 1
+_tuple = tuple.__new__
 
 
 def drone_hubs(drones: int, hubs: int) -> list[int]:
@@ -142,6 +144,12 @@ class World:
         self._comm = comm
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
+        self._any_fresh = False
+        self._seen_by = [tuple(itertools.compress(range(n_hubs), row)) for row in self._visible]  # hub indices
+        # per period, per hub index: the hub indices whose dispatches it learns of (:meth:`_told`)
+        periods = range(len(comm.periods)) if comm is not None else [0]
+        self._told_in = [[tuple(sorted(g - 1 for g in self._told(h, comm.periods[k].start if comm else 0)))
+                          for h in range(1, n_hubs + 1)] for k in periods]
 
     @property
     def n_hubs(self) -> int:
@@ -179,47 +187,52 @@ class World:
         if t != self.t + 1:
             raise ValueError(f"tick {t} after tick {self.t}")
         self.t = t
-        arrivals = self._resolve_until(t)
+        events = self._events
+        arrivals = self._resolve_until(t) if events and events[0][0] <= t else ()
         new = self._by_reveal.get(t, ())
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
-        n_hubs = self.n_hubs
-        idle = self._idle_by_hub(t)
-        fresh = self._fresh
-        if not (new or arrivals or any(fresh)):  # most ticks: only the idle drones to tell
-            return [TickReport(t, h + 1, (), (), idle[h]) for h in range(n_hubs)]
-        per_hub_arrivals: list[list[Arrival]] = [[] for _ in range(n_hubs)]
-        for a in arrivals:
-            per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
-        visible = self._visible
-        self._fresh = [[] for _ in range(n_hubs)]
-        attempted: list[tuple[int, ...]] = [()] * n_hubs
-        if any(fresh):
-            for h in range(n_hubs):
-                attempted[h] = tuple(sorted(k for g in self._told(h + 1, t - 1) for k in fresh[g - 1]))
-        return [
-            TickReport(
-                t=t, hub=h + 1,
-                new_tasks=tuple(k for k in new if visible[k.id][h]) if new else (),
-                arrivals=tuple(per_hub_arrivals[h]) if arrivals else (),
-                idle=idle[h],
-                attempted=attempted[h],
-            )
-            for h in range(n_hubs)
-        ]
+        idle = self._idle_by_hub(t) if t >= self._idle_until else self._idle
+        hubs = range(self.scenario.n_hubs)
+        # the reports' fields in order (t, hub, new_tasks, arrivals, idle, absent, attempted), made as tuples
+        # are: a third of the cost of the named tuple's own constructor, on every tick
+        if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
+            return [_tuple(TickReport, (t, h + 1, (), (), idle[h], (), ())) for h in hubs]
+        nothing = [()] * len(hubs)
+        seen: list[tuple[Task, ...]] = nothing
+        if new:
+            per_hub: list[list[Task]] = [[] for _ in hubs]
+            for k in new:
+                for h in self._seen_by[k.id]:
+                    per_hub[h].append(k)
+            seen = [tuple(tasks) for tasks in per_hub]
+        landed: list[tuple[Arrival, ...]] = nothing
+        if arrivals:
+            per_hub_arrivals: list[list[Arrival]] = [[] for _ in hubs]
+            for a in arrivals:
+                per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
+            landed = [tuple(a) for a in per_hub_arrivals]
+        attempted: list[tuple[int, ...]] = nothing
+        if self._any_fresh:
+            fresh = self._fresh
+            told = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
+            attempted = [tuple(sorted(k for g in told[h] for k in fresh[g])) for h in hubs]
+            self._fresh = [[] for _ in hubs]
+            self._any_fresh = False
+        return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
 
     def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
-        """Each hub's drones idle at t; recomputed only when a dispatch or a return changed them."""
-        if t >= self._idle_until:
-            per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
-            until = math.inf
-            for d, s in enumerate(self._idle_from):
-                if s <= t:
-                    per_hub[self.hub_of[d] - 1].append(d)
-                elif s < until:
-                    until = s
-            self._idle = [tuple(drones) for drones in per_hub]
-            self._idle_until = until
+        """Each hub's drones idle at t, recomputed (a dispatch or a return changed them: only then
+        does :meth:`begin_tick` ask)."""
+        per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
+        until = math.inf
+        for d, s in enumerate(self._idle_from):
+            if s <= t:
+                per_hub[self.hub_of[d] - 1].append(d)
+            elif s < until:
+                until = s
+        self._idle = [tuple(drones) for drones in per_hub]
+        self._idle_until = until
         return self._idle
 
     def attempted_known(self, hub: int) -> tuple[int, ...]:
@@ -280,6 +293,7 @@ class World:
             self.dispatches += 1
             self._attempted[hub - 1][task_id] = t
             self._fresh[hub - 1].append(task_id)
+            self._any_fresh = True
         return refused
 
     def open_visible(self, hub: int, t: int) -> tuple[Task, ...]:

@@ -1,15 +1,29 @@
 import pytest
 
+from agents.hub import Hub
 from comms.local import HubsInProcess
 
 
-@pytest.fixture
-def every_proposal_delivered(monkeypatch):
-    """The in-process transport delivering empty proposals too, as the Zenoh deployment does."""
+def deliver_every_message(monkeypatch):
+    """The in-process transport as hub processes run it: every hub takes every report and takes its
+    turn in every round, and hears every proposal of the hubs it observes, empty ones too."""
 
     def deliver(transport, proposal):
         for hub in transport._observers[proposal.hub]:
             hub.on_proposal(proposal)
         return proposal
 
+    monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)
+    monkeypatch.setattr(HubsInProcess, "_plans", lambda transport, hub, t: True)
     monkeypatch.setattr(HubsInProcess, "_deliver", deliver)
+
+
+@pytest.fixture
+def every_message(monkeypatch):
+    deliver_every_message(monkeypatch)
+
+
+@pytest.fixture
+def as_hub_processes():
+    """:func:`deliver_every_message`, to apply within a ``monkeypatch.context()``."""
+    return deliver_every_message

@@ -28,7 +28,7 @@ def test_changing_to_the_same_graph_changes_nothing(policy):
 
 
 @pytest.mark.parametrize("policy", ["ibr", "hungarian"])
-def test_a_hub_hears_exactly_the_hubs_it_observes_at_each_tick(policy, monkeypatch, every_proposal_delivered):
+def test_a_hub_hears_exactly_the_hubs_it_observes_at_each_tick(policy, monkeypatch, every_message):
     config = load_config(policy=policy, schedule=CHANGES, **SHORT)
     comm = config.comm_schedule()
     heard = []

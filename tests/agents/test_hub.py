@@ -7,7 +7,7 @@ from comms.local import run_episode
 
 @pytest.mark.parametrize("policy,graph", [("ibr", "complete"), ("ibr", "gamma3"), ("hungarian", "ring"),
                                           ("edd", "star")])
-def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, every_proposal_delivered,
+def test_a_hub_is_ready_whenever_the_sequential_order_gives_it_its_turn(monkeypatch, every_message,
                                                                            policy, graph):
     """The Zenoh hubs act when Hub.ready says so; it must never wait for something the sequential
     turn order would not have delivered by then (that would deadlock the deployment)."""
@@ -38,3 +38,64 @@ def test_a_hub_waits_for_the_proposals_it_reads():
     assert first.ready(0, 1) and not second.ready(0, 1)
     second.on_proposal(Proposal(0, 1, order[0], (), False, 0.0))
     assert second.ready(0, 1)
+
+
+AT_REST = Hub.at_rest  # before any test replaces it
+SCHEDULE = [{"at": 7, "graph": "ring"}, {"at": 15, "graph": "gamma5", "add": [[1, 3]]}, {"at": 35, "graph": "complete"}]
+CASES = [("ibr", "complete", "index", None), ("ibr", "ring", "random", None), ("hungarian", "star", "deadline", None),
+         ("hungarian", "complete", "index", SCHEDULE), ("edd", "gamma3", "index", None), ("ibr", "empty", "deadline", None)]
+
+
+def _config(policy, graph, ties, schedule):
+    return load(policy=policy, graph=graph, ties=ties, horizon=80, arrivals_until=60, seed=11,
+                **({"schedule": schedule} if schedule else {}))
+
+
+@pytest.mark.parametrize("policy,graph,ties,schedule", CASES)
+def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch, every_message, policy, graph, ties,
+                                                                   schedule):
+    """Hub.at_rest's promise, on every report of runs in which every hub takes every report."""
+    rested = []
+    original = Hub.on_report
+
+    def on_report(hub, report):
+        rests = AT_REST(hub, report)
+        status = original(hub, report)
+        if rests:
+            rested.append(hub.can_plan(report.t))
+        return status
+
+    monkeypatch.setattr(Hub, "on_report", on_report)
+    run_episode(_config(policy, graph, ties, schedule), 0)
+    assert len(rested) > 100 and not any(rested)
+
+
+def _counted(monkeypatch, config):
+    calls = {"on_report": 0, "take_turn": 0, "on_proposal": 0}
+    for name in calls:
+        original = getattr(Hub, name)
+
+        def spy(hub, *args, name=name, original=original):
+            calls[name] += 1
+            return original(hub, *args)
+        monkeypatch.setattr(Hub, name, spy)
+    result = run_episode(config, 1)
+    return (result.outcomes, result.dispatches, result.rejected, result.rounds, result.welfare, len(result.step_times),
+            result.gammas), calls
+
+
+@pytest.mark.parametrize("policy,graph,ties,schedule", CASES)
+def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch, as_hub_processes, policy, graph, ties,
+                                                                    schedule):
+    """Hubs at rest not handed their reports, turns only for hubs that can plan, proposals only to
+    them: the same packages' fates, dispatches and rounds as when every hub takes every message."""
+    config = _config(policy, graph, ties, schedule).model_copy(update={"poa": True})
+    with monkeypatch.context() as m:
+        lean, lean_calls = _counted(m, config)
+    with monkeypatch.context() as m:
+        as_hub_processes(m)
+        full, full_calls = _counted(m, config)
+    assert repr(lean) == repr(full)  # repr: an undelivered package's time is nan
+    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] >= 5 * config.horizon
+    assert lean_calls["on_report"] < full_calls["on_report"] and lean_calls["take_turn"] < full_calls["take_turn"] / 2
+    assert lean_calls["on_proposal"] <= full_calls["on_proposal"] / 2

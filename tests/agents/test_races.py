@@ -44,7 +44,7 @@ class HeldAtObserver(HubsInProcess):
 
 
 @pytest.mark.parametrize("policy", ["edd", "hungarian"])
-def test_an_observed_proposal_arriving_after_the_next_report_changes_no_outcome(policy):
+def test_an_observed_proposal_arriving_after_the_next_report_changes_no_outcome(policy, every_message):
     """Race 1: hub 1's proposals of ticks the observer does not read (hub 1 comes after hub 5 in
     the tick's order) reach hub 5 only after its next report. Hub 5 learns what was attempted from
     the world's report, so every package ends as in the undisturbed run."""
