@@ -52,7 +52,10 @@ class Hub:
         self._scheduled = self._comm.scheduled
         self._period = 0
         self.observed = self._comm.observed(hub, 0)
-        self._fleets = {g: frozenset(d for d, h in enumerate(hub_of) if h == g) for g in set(hub_of)}
+        fleets: dict[int, list[int]] = {}
+        for d, g in enumerate(hub_of):
+            fleets.setdefault(g, []).append(d)
+        self._fleets = {g: frozenset(drones) for g, drones in fleets.items()}
         self._peers = tuple(sorted(self.observed))  # the order in which a turn reads their proposals
         self.policy = policy
         self._schedule = schedule

@@ -27,7 +27,7 @@ from comms.cluster import Executor, LocalPool
 from world.clock import Transport, run_world
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
-from world.messages import Commit, Proposal, TickReport
+from world.messages import Commit, HubStatus, Proposal, TickReport
 from world.world import EpisodeResult, World
 
 
@@ -44,16 +44,17 @@ class HubsInProcess:
         self._by_period = [{h: [hubs[g] for g in sorted(self._comm.observers(h, k))] for h in self._comm.hubs}
                            for k in range(len(self._comm.periods))]
         self._observers = self._by_period[0]
+        self._scheduled = self._comm.scheduled
         self._statuses = any(hub.policy.plans_for_peers for hub in hubs.values())
         self._took: list[Hub] = []  # the hubs that took this tick's report
-        self._planning: dict[int, Hub] = {}  # ... and can plan: they take the turns
+        self._planning: dict[int, Hub] = {}  # ... and can plan: they alone take turns and hear their peers
 
     def send_reports(self, reports: list[TickReport]) -> None:
-        if self._comm.scheduled:
+        if self._scheduled:
             self._observers = self._by_period[self._comm.period(reports[0].t)]
         took: list[Hub] = []
         planning: dict[int, Hub] = {}
-        statuses = []
+        statuses: list[HubStatus] = []
         for report in reports:
             hub = self._hubs[report.hub]
             if hub.at_rest(report):
@@ -61,19 +62,18 @@ class HubsInProcess:
             else:
                 status = hub.on_report(report)
                 took.append(hub)
-                if self._plans(hub, report.t):
+                if hub.can_plan(report.t):
                     planning[hub.hub] = hub
             if status is not None:
                 statuses.append(status)
         self._took, self._planning = took, planning
         for status in statuses:
-            for observer in self._observers[status.hub]:
-                if observer.hub in planning:
-                    observer.on_status(status)
+            self._deliver_status(status)
 
-    def _plans(self, hub: Hub, t: int) -> bool:
-        """Whether a hub that took its report takes this tick's turns (and hears its peers)."""
-        return hub.can_plan(t)
+    def _deliver_status(self, status: HubStatus) -> None:
+        for observer in self._observers[status.hub]:
+            if observer.hub in self._planning:
+                observer.on_status(status)
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         planning = self._planning

@@ -85,8 +85,10 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         transport.commit(Commit(t, rounds))
         if world.has_active_packages(t):
             step_times.append(planning)
-            if any(report.idle for report in reports):
-                rounds_used.append(rounds)
+            for report in reports:
+                if report.idle:
+                    rounds_used.append(rounds)
+                    break
         if on_tick is not None:
             on_tick(t)
     result = world.finish(horizon)

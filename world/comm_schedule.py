@@ -111,6 +111,8 @@ class CommSchedule:
 
     def gammas(self, horizon: int) -> list[int]:
         """gamma(G(t)) for t = 0..horizon-1."""
+        if not self.scheduled:
+            return [self.periods[0].gamma] * horizon
         return [self.gamma_at(t) for t in range(horizon)]
 
 

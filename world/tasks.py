@@ -42,8 +42,7 @@ def generate_tasks(
     lat = rng.uniform(*box.lat, n)
     lon = rng.uniform(*box.lon, n)
     cell = (city or city_map()).snap(lat, lon) if n else np.zeros(0, int)
-    return [
-        Task(id=k, reveal=int(reveal[k]), start=float(start[k]), deadline=float(start[k] + duration[k]),
-             lat=float(lat[k]), lon=float(lon[k]), cell=int(cell[k]))
-        for k in range(n)
-    ]
+    # as Python numbers in one call per column: the same values as element by element, a fraction of the cost
+    columns = zip(reveal.tolist(), start.tolist(), (start + duration).tolist(), lat.tolist(), lon.tolist(),
+                  cell.tolist())
+    return [Task(k, *row) for k, row in enumerate(columns)]

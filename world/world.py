@@ -198,25 +198,24 @@ class World:
         # are: a third of the cost of the named tuple's own constructor, on every tick
         if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
             return [_tuple(TickReport, (t, h + 1, (), (), idle[h], (), ())) for h in hubs]
-        nothing = [()] * len(hubs)
-        seen: list[tuple[Task, ...]] = nothing
+        seen: list[tuple[Task, ...]] = [()] * len(hubs)
         if new:
             per_hub: list[list[Task]] = [[] for _ in hubs]
             for k in new:
                 for h in self._seen_by[k.id]:
                     per_hub[h].append(k)
             seen = [tuple(tasks) for tasks in per_hub]
-        landed: list[tuple[Arrival, ...]] = nothing
+        landed: list[tuple[Arrival, ...]] = [()] * len(hubs)
         if arrivals:
             per_hub_arrivals: list[list[Arrival]] = [[] for _ in hubs]
             for a in arrivals:
                 per_hub_arrivals[self.hub_of[a.drone] - 1].append(a)
             landed = [tuple(a) for a in per_hub_arrivals]
-        attempted: list[tuple[int, ...]] = nothing
+        attempted: list[tuple[int, ...]] = [()] * len(hubs)
         if self._any_fresh:
             fresh = self._fresh
             told = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
-            attempted = [tuple(sorted(k for g in told[h] for k in fresh[g])) for h in hubs]
+            attempted = [tuple(sorted([k for g in told[h] if fresh[g] for k in fresh[g]])) for h in hubs]
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
         return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]

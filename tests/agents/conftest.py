@@ -13,9 +13,18 @@ def deliver_every_message(monkeypatch):
             hub.on_proposal(proposal)
         return proposal
 
+    def deliver_status(transport, status):
+        for hub in transport._observers[status.hub]:
+            hub.on_status(status)
+
+    def send_reports(transport, reports, original=HubsInProcess.send_reports):
+        original(transport, reports)
+        transport._planning = {hub.hub: hub for hub in transport._took}
+
     monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)
-    monkeypatch.setattr(HubsInProcess, "_plans", lambda transport, hub, t: True)
+    monkeypatch.setattr(HubsInProcess, "send_reports", send_reports)
     monkeypatch.setattr(HubsInProcess, "_deliver", deliver)
+    monkeypatch.setattr(HubsInProcess, "_deliver_status", deliver_status)
 
 
 @pytest.fixture
