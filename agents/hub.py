@@ -105,12 +105,14 @@ class Hub:
 
     def at_rest(self, report: TickReport) -> bool:
         """Whether taking this report would change nothing this hub does: it could not plan at its
-        last report, and this one brings no package, no attempt, no absence and the same idle drones.
-        What it knows only expires as time passes, so it still cannot plan: its turns are empty and
-        what it would hear it would never read (a transport may leave such a tick out; the in-process
-        one does, a hub process takes every report)."""
-        return (self._plannable is False and not report.new_tasks and not report.attempted and not report.absent
-                and report.idle == self._idle)
+        last report, and this one brings no package, no absence, the same idle drones and attempts
+        only on packages it does not hold (a package is reported at its reveal, before any drone can
+        be sent to it, so none of those is reported to it again, but in a resync that names its
+        attempts too). What it knows only expires as time passes, so it still cannot plan: its turns
+        are empty and what it would hear it would never read (a transport may leave such a tick
+        out; the in-process one does, a hub process takes every report)."""
+        return (self._plannable is False and not report.new_tasks and report.idle == self._idle and not report.absent
+                and not (report.attempted and self._book.holds_any(report.attempted)))
 
     def observed_at(self, t: int) -> frozenset[int]:
         """The hubs this hub observes at tick t (the graph in force then)."""

@@ -200,6 +200,11 @@ class TaskBook:
         """No package known (open or not): nothing to plan, whatever the step."""
         return not self._rows
 
+    def holds_any(self, tasks) -> bool:
+        """Whether some of these packages is known and not attempted."""
+        rows = self._rows
+        return any(k in rows for k in tasks)
+
     def mark_attempted(self, tasks) -> None:
         if not tasks:
             return

@@ -54,20 +54,24 @@ def _config(policy, graph, ties, schedule):
 @pytest.mark.parametrize("policy,graph,ties,schedule", CASES)
 def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch, every_message, policy, graph, ties,
                                                                    schedule):
-    """Hub.at_rest's promise, on every report of runs in which every hub takes every report."""
+    """Hub.at_rest's promise, on every report of runs in which every hub takes every report: after
+    taking it, the hub holds the same packages and cannot plan."""
     rested = []
     original = Hub.on_report
 
     def on_report(hub, report):
         rests = AT_REST(hub, report)
+        if rests:
+            hub._book.available(report.t)  # what expires by now is not the report's doing
+        held = dict(hub._book._rows)
         status = original(hub, report)
         if rests:
-            rested.append(hub.can_plan(report.t))
+            rested.append((hub.can_plan(report.t), held != hub._book._rows))
         return status
 
     monkeypatch.setattr(Hub, "on_report", on_report)
     run_episode(_config(policy, graph, ties, schedule), 0)
-    assert len(rested) > 100 and not any(rested)
+    assert len(rested) > 100 and not any(can or changed for can, changed in rested)
 
 
 def _counted(monkeypatch, config):
