@@ -21,7 +21,7 @@ import networkx as nx
 import numpy as np
 
 from world.comm_schedule import CommSchedule
-from world.streams import counter_uniform_words, pack
+from world.streams import counter_uniform, counter_uniform_words, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
 _BLOCK = 256  # ticks whose orders are drawn together (one vectorised hash per block and round)
@@ -38,7 +38,7 @@ class TurnSchedule:
         self._orders: dict[tuple[int, int], tuple[tuple[int, ...], dict[int, int]]] = {}
         # per period, per hub order: its phases and each hub's place (shared by the schedules of one graph)
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
-        self._hub_draws: dict[tuple[int, int], list[tuple[int, ...]]] = {}
+        self._hub_draws: dict[int, list[tuple[int, ...]]] = {}  # round 1's, per block of ticks
         self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
         self._last_draws: tuple[tuple[int, int], list[float]] = ((-1, 0), [])
         self._width = 16  # drones drawn for
@@ -68,11 +68,16 @@ class TurnSchedule:
         return cached
 
     def _hub_order(self, t: int, r: int) -> tuple[int, ...]:
-        """The hubs sorted by their draw for (t, r) (a stable sort: equal draws keep hub order)."""
-        block = self._hub_draws.get((t // _BLOCK, r))
+        """The hubs sorted by their draw for (t, r) (a stable sort: equal draws keep hub order). Round
+        1's orders are drawn for a block of ticks at once; a later round's, which few ticks have, for
+        its tick alone, one hub after another (the same bits: cheaper than numpy for a few hubs)."""
+        if r > 1:
+            key = self._key
+            return tuple(sorted(self._hubs, key=lambda h: counter_uniform(key, pack(_HUB_ORDER, r, h, t))))
+        block = self._hub_draws.get(t // _BLOCK)
         if block is None:
             hubs = np.array(self._hubs)
-            block = self._hub_draws[(t // _BLOCK, r)] = [
+            block = self._hub_draws[t // _BLOCK] = [
                 tuple(row)
                 for row in hubs[np.argsort(self._block(t, r, _HUB_ORDER, self._hubs), axis=1, kind="stable")].tolist()]
         return block[t % _BLOCK]

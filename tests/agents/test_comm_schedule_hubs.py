@@ -10,6 +10,7 @@ from agents.schedule import TurnSchedule
 from comms.local import run_episode
 from world import graphs
 from world.messages import Commit, Proposal, TickReport
+from world.streams import counter_uniform, pack
 
 SHORT = dict(horizon=50, arrivals_until=40)
 CHANGES = [{"at": 7, "graph": "ring"}, {"at": 15, "graph": "gamma5", "add": [[1, 3]]},
@@ -56,6 +57,17 @@ def test_turn_phases_follow_the_graph_in_force():
         assert [len(p) for p in phases] == ([1] * 5 if t < 5 else [5])
         assert sorted(h for p in phases for h in p) == [1, 2, 3, 4, 5]
         assert turns.hub_order(t, 1) == TurnSchedule(graphs.complete(5), key=7).hub_order(t, 1)  # orders: graph-free
+
+
+def test_every_rounds_hub_order_is_the_counter_hashs_stable_order():
+    """Round 1's orders drawn in blocks of ticks, a later round's for its tick alone: both are the
+    stable sort of each hub's draw counter_uniform(key, (hub order, r, h, t))."""
+    for hubs, key in ((5, 7), (10, 2**63 + 5)):
+        turns = TurnSchedule(graphs.complete(hubs), key=key)
+        for r in (1, 2, 7):
+            for t in (0, 1, 199, 255, 256, 1000):
+                drawn = {h: counter_uniform(key, pack(1, r, h, t)) for h in range(1, hubs + 1)}
+                assert turns.hub_order(t, r) == tuple(sorted(drawn, key=drawn.__getitem__))
 
 
 def _report(t, tasks=()):
