@@ -24,7 +24,7 @@ from world.comm_schedule import CommSchedule
 from world.streams import counter_uniform, counter_uniform_words, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
-_BLOCK = 256  # ticks whose orders are drawn together (one vectorised hash per block and round)
+_BLOCK = 256  # ticks whose round-1 orders are drawn together (one vectorised hash per block)
 _T_LIMIT = 1 << 24  # the counter word's tick field
 _GROUPED: dict[tuple, dict] = {}
 
@@ -40,16 +40,16 @@ class TurnSchedule:
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
         self._hub_draws: dict[int, list[tuple[int, ...]]] = {}  # round 1's, per block of ticks
         self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
-        self._last_draws: tuple[tuple[int, int], list[float]] = ((-1, 0), [])
+        self._last_draws: tuple[int, list[float]] = (-1, [])  # round 1's of the last tick asked
         self._width = 16  # drones drawn for
 
-    def _block(self, t: int, r: int, field: int, ids: list[int], ticks: int = _BLOCK) -> np.ndarray:
-        """(ticks, ids) uniforms from the start of the block holding tick t (``ticks=1``: tick t alone):
-        entry [s, i] is ``counter_uniform(key, pack(field, r, ids[i], t0 + s))``."""
-        pack(field, r, max(ids), t)  # the counter's range check
-        t0 = t - t % _BLOCK if ticks == _BLOCK else t
-        steps = np.arange(t0, min(t0 + ticks, _T_LIMIT), dtype=np.uint64)
-        words = (np.uint64(field << 56 | r << 44) | (np.asarray(ids, dtype=np.uint64) << np.uint64(24))[None, :]
+    def _block(self, t: int, field: int, ids: list[int]) -> np.ndarray:
+        """Round 1's (ticks, ids) uniforms of the block of ticks holding tick t: entry [s, i] is
+        ``counter_uniform(key, pack(field, 1, ids[i], t0 + s))``."""
+        pack(field, 1, max(ids), t)  # the counter's range check
+        t0 = t - t % _BLOCK
+        steps = np.arange(t0, min(t0 + _BLOCK, _T_LIMIT), dtype=np.uint64)
+        words = (np.uint64(field << 56 | 1 << 44) | (np.asarray(ids, dtype=np.uint64) << np.uint64(24))[None, :]
                  | steps[:, None])
         return counter_uniform_words(self._key, words)
 
@@ -79,7 +79,7 @@ class TurnSchedule:
             hubs = np.array(self._hubs)
             block = self._hub_draws[t // _BLOCK] = [
                 tuple(row)
-                for row in hubs[np.argsort(self._block(t, r, _HUB_ORDER, self._hubs), axis=1, kind="stable")].tolist()]
+                for row in hubs[np.argsort(self._block(t, _HUB_ORDER, self._hubs), axis=1, kind="stable")].tolist()]
         return block[t % _BLOCK]
 
     def _group(self, order: tuple[int, ...], period: int) -> tuple[tuple[int, ...], ...]:
@@ -107,23 +107,24 @@ class TurnSchedule:
         return cached
 
     def drone_order(self, t: int, r: int, drones) -> list[int]:
-        """The order in which a hub's idle drones respond in round r of tick t."""
+        """The order in which a hub's idle drones respond in round r of tick t. Round 1's draws are
+        made for a block of ticks at once; a later round's, which few ticks have, for its drones
+        alone, one after another (the same bits: cheaper than numpy for a few drones)."""
         if len(drones) < 2:
             return list(drones)
-        return sorted(drones, key=self._drone_draws_at(t, r, max(drones)).__getitem__)
+        if r > 1:
+            key = self._key
+            return sorted(drones, key=lambda d: counter_uniform(key, pack(_DRONE_ORDER, r, d, t)))
+        return sorted(drones, key=self._drone_draws_at(t, max(drones)).__getitem__)
 
-    def _drone_draws_at(self, t: int, r: int, top: int) -> list[float]:
-        """Round r's draws of drones 0..top (at least) at tick t. Every tick has a round 1: its draws
-        are made for a block of ticks at once; a later round's, which few ticks have, for its tick alone."""
-        if self._last_draws[0] == (t, r) and len(self._last_draws[1]) > top:
+    def _drone_draws_at(self, t: int, top: int) -> list[float]:
+        """Round 1's draws of drones 0..top (at least) at tick t."""
+        if self._last_draws[0] == t and len(self._last_draws[1]) > top:
             return self._last_draws[1]
         self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
-        if r == 1:
-            block = self._drone_draws.get(t // _BLOCK)
-            if block is None or block.shape[1] <= top:
-                block = self._drone_draws[t // _BLOCK] = self._block(t, 1, _DRONE_ORDER, list(range(self._width)))
-            draws = block[t % _BLOCK].tolist()
-        else:
-            draws = self._block(t, r, _DRONE_ORDER, list(range(self._width)), ticks=1)[0].tolist()
-        self._last_draws = ((t, r), draws)
+        block = self._drone_draws.get(t // _BLOCK)
+        if block is None or block.shape[1] <= top:
+            block = self._drone_draws[t // _BLOCK] = self._block(t, _DRONE_ORDER, list(range(self._width)))
+        draws = block[t % _BLOCK].tolist()
+        self._last_draws = (t, draws)
         return draws

@@ -59,15 +59,19 @@ def test_turn_phases_follow_the_graph_in_force():
         assert turns.hub_order(t, 1) == TurnSchedule(graphs.complete(5), key=7).hub_order(t, 1)  # orders: graph-free
 
 
-def test_every_rounds_hub_order_is_the_counter_hashs_stable_order():
+def test_every_rounds_orders_are_the_counter_hashs_stable_orders():
     """Round 1's orders drawn in blocks of ticks, a later round's for its tick alone: both are the
-    stable sort of each hub's draw counter_uniform(key, (hub order, r, h, t))."""
+    stable sort of each hub's draw counter_uniform(key, (1, r, h, t)), and of each drone's
+    counter_uniform(key, (2, r, d, t)) among a hub's idle drones."""
     for hubs, key in ((5, 7), (10, 2**63 + 5)):
         turns = TurnSchedule(graphs.complete(hubs), key=key)
         for r in (1, 2, 7):
             for t in (0, 1, 199, 255, 256, 1000):
                 drawn = {h: counter_uniform(key, pack(1, r, h, t)) for h in range(1, hubs + 1)}
                 assert turns.hub_order(t, r) == tuple(sorted(drawn, key=drawn.__getitem__))
+                for drones in ((3, 4), (0, 1, 2), (20, 37, 99, 130)):
+                    drawn = {d: counter_uniform(key, pack(2, r, d, t)) for d in drones}
+                    assert turns.drone_order(t, r, drones) == sorted(drones, key=drawn.__getitem__)
 
 
 def _report(t, tasks=()):
