@@ -1,7 +1,8 @@
 """``mrta bench``: the project's speed, only as ratios measured in the same run.
 
-A planning step is one tick's planning by all hubs together (every hub's turns in every round),
-timed around the hubs' work only, on ticks with active packages (the reference protocol). Per
+A planning step is one tick's planning by all hubs together (every turn taken, in every round;
+in-process only hubs that can plan take one, so a tick where none can counts 0), timed around the
+hubs' work only, on ticks with active packages (the reference protocol). Per
 configuration and policy, the bench runs ``--repeats`` interleaved repeats of: the trials as ``mrta
 simulate --workers 1`` runs them (one process, trial after trial), the plain loop of the same model
 (:mod:`comms.plain`, IBR only) and, if given, an external reference command; the order within a

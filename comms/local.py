@@ -3,10 +3,11 @@ process, messages passed as objects, and trials spread over the cores.
 
 Only what can change an outcome is done. A hub at rest (:meth:`agents.hub.Hub.at_rest`: it could not
 plan at its last report, and the new one brings nothing new) is not handed its report; of the hubs
-that took it, only those that can plan take turns, and only they hear statuses and proposals. A hub
-left out would have proposed nothing in every round, and the world reads a missing proposal as an
-empty one; an empty proposal is not delivered either, for the same reason (only a hub process waits
-for it: :meth:`agents.hub.Hub.ready`). A hub process on Zenoh does all of it, with the same outcomes."""
+that took it, only those that can plan take turns (a tick at which none can takes no turn: its
+planning time is 0), and only they hear statuses and proposals. A hub left out would have proposed
+nothing in every round, and the world reads a missing proposal as an empty one; an empty proposal is
+not delivered either, for the same reason (only a hub process waits for it:
+:meth:`agents.hub.Hub.ready`). Hub processes on Zenoh take every message, with the same outcomes."""
 
 from __future__ import annotations
 
