@@ -52,7 +52,10 @@ class Hub:
         self._scheduled = self._comm.scheduled
         self._period = 0
         self.observed = self._comm.observed(hub, 0)
-        self._fleets = {g: frozenset(d for d, h in enumerate(hub_of) if h == g) for g in set(hub_of)}
+        fleets: dict[int, list[int]] = {}
+        for d, g in enumerate(hub_of):
+            fleets.setdefault(g, []).append(d)
+        self._fleets = {g: frozenset(drones) for g, drones in fleets.items()}
         self._peers = tuple(sorted(self.observed))  # the order in which a turn reads their proposals
         self.policy = policy
         self._schedule = schedule
@@ -71,8 +74,7 @@ class Hub:
         self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
-        """Take the tick's report; returns the status to publish to observers, if the policy reads
-        statuses (only one that plans for peers does: the others would only pay for the messages)."""
+        """Take the tick's report; returns the status to publish to observers (:meth:`status`)."""
         self.t = report.t
         if self._scheduled and self._comm.period(report.t) != self._period:
             self._period = self._comm.period(report.t)
@@ -92,9 +94,25 @@ class Hub:
         self._cols = None
         self._plannable = None
         self.last_round = 0
+        return self.status(report)
+
+    def status(self, report: TickReport) -> HubStatus | None:
+        """The status to publish with this report, if the policy reads statuses (only one that plans
+        for peers does: the others would only pay for the messages)."""
         if not self.policy.plans_for_peers:
             return None
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
+
+    def at_rest(self, report: TickReport) -> bool:
+        """Whether taking this report would change nothing this hub does: it could not plan at its
+        last report, and this one brings no package, no absence, the same idle drones and attempts
+        only on packages it does not hold (a package is reported at its reveal, before any drone can
+        be sent to it, so none of those is reported to it again, but in a resync that names its
+        attempts too). What it knows only expires as time passes, so it still cannot plan: its turns
+        are empty and what it would hear it would never read (a transport may leave such a tick
+        out; the in-process one does, a hub process takes every report)."""
+        return (self._plannable is False and not report.new_tasks and report.idle == self._idle and not report.absent
+                and not (report.attempted and self._book.holds_any(report.attempted)))
 
     def observed_at(self, t: int) -> frozenset[int]:
         """The hubs this hub observes at tick t (the graph in force then)."""
