@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import kernels
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, HubView, ViewLists
 
 
 @dataclass(frozen=True)
@@ -30,13 +30,22 @@ class EDD:
             return self._with_reference_defects(view)
         n, m = view.p.shape
         compiled = kernels.EDD.pick(n * m)
-        if compiled is not None:
-            x = np.full(n, IDLE, dtype=np.int64)
-            compiled(kernels.flat(view.p), kernels.flat(view.deadlines), ~view.claimed, x)
-            return x
-        choices = [IDLE] * n
-        kernels.edd_respond(view.p.ravel().tolist(), view.deadlines.tolist(), (~view.claimed).tolist(), choices)
-        return np.array(choices, dtype=int)
+        if compiled is None:
+            return np.array(self._scan(ViewLists.of(view)), dtype=int)
+        x = np.full(n, IDLE, dtype=np.int64)
+        compiled(kernels.flat(view.p), kernels.flat(view.deadlines), ~view.claimed, x)
+        return x
+
+    def respond_lists(self, view: ViewLists) -> list[int] | None:
+        if self.latest or self.ignores_p or kernels.EDD.pick(len(view.p)) is not None:
+            return None
+        return self._scan(view)
+
+    @staticmethod
+    def _scan(view: ViewLists) -> list[int]:
+        choices = [IDLE] * len(view.drones)
+        kernels.edd_respond(view.p, view.deadlines, [not f < 1.0 for f in view.claim_fail], choices)
+        return choices
 
     def _with_reference_defects(self, view: HubView) -> np.ndarray:
         free = ~view.claimed

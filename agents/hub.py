@@ -27,7 +27,7 @@ import networkx as nx
 import numpy as np
 
 from agents.infoset import Columns, TaskBook, read_only
-from agents.policy import IDLE, HubView, Policy
+from agents.policy import IDLE, LIST_PAIRS, HubView, Policy, ViewLists
 from agents.schedule import TurnSchedule
 from agents.ties import TieRule
 from world.comm_schedule import CommSchedule
@@ -55,6 +55,7 @@ class Hub:
         self._fleets = {g: frozenset(d for d, h in enumerate(hub_of) if h == g) for g in set(hub_of)}
         self._peers = tuple(sorted(self.observed))  # the order in which a turn reads their proposals
         self.policy = policy
+        self._respond_lists = getattr(policy, "respond_lists", None)
         self._schedule = schedule
         self._book = TaskBook(scenario, spread, ties, absolute_deadline)
         self.t = -1
@@ -175,14 +176,8 @@ class Hub:
 
     def _columns(self, t: int) -> Columns:
         if self._cols is None:
-            cols = self._cols = self._book.columns(t)
-            k = len(cols.tasks)
-            self._rows: dict[int, np.ndarray] = {1: read_only(cols.p_of(self.hub - 1)[None, :])}
-            blank = _BLANK.get(k)
-            if blank is None:
-                blank = _BLANK[k] = (read_only(np.zeros(k)), read_only(np.ones(k)), read_only(np.zeros((0, k))))
-            self._unclaimed, self._no_pending = blank[:2], blank[2]
-            self._task_ids = cols.ids
+            self._cols = self._book.columns(t)
+            self._rows: dict[int, np.ndarray] = {}  # n -> read-only (n, K) p, shared by this tick's views
         return self._cols
 
     def can_plan(self, t: int) -> bool:
@@ -191,47 +186,78 @@ class Hub:
             self._plannable = bool(self._idle) and self._book.available(t)
         return self._plannable
 
-    def _view(self, t: int, r: int, drones: list[int], cols: Columns) -> HubView:
-        k = len(cols.tasks)
-        proposals = self._peer_proposals.get(t, {})
-        claims = [(peer, c) for peer, key in self._read(t, r).items() for _, task in proposals.get(key, ())
-                  if (c := cols.index.get(task)) is not None] if proposals else ()
-        claim_best, claim_fail = self._unclaimed
-        if claims:
-            best, fail = [0.0] * k, [1.0] * k
-            for peer, c in claims:
-                p = cols.p_at(c, peer - 1)
-                if p > best[c]:
-                    best[c] = p
-                fail[c] *= 1.0 - p
-            claim_best, claim_fail = np.array(best), np.array(fail)
-        pending_drones, pending = _NO_DRONES, self._no_pending
-        if r == 1 and self.policy.plans_for_peers:
-            order, place = self._schedule.positions(t, 1)
-            later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
-            peer_idle = self._peer_idle.get(t, {})
-            rows = [(d, h) for h in later for d in peer_idle.get(h, ())]
-            if rows:
-                pending_drones = np.array([d for d, _ in rows])
-                pending = cols.weighed([h - 1 for _, h in rows])
+    def _claims(self, t: int, r: int, cols: Columns) -> tuple[list[float], list[float]] | None:
+        """The best p and the joint failure per package of the observed hubs' choices this turn reads
+        (None: no package is chosen)."""
+        proposals = self._peer_proposals.get(t)
+        if not proposals:
+            return None
         index = cols.index
-        n = len(drones)
+        claims = [(peer, c) for peer, key in self._read(t, r).items() for _, task in proposals.get(key, ())
+                  if (c := index.get(task)) is not None]
+        if not claims:
+            return None
+        k = len(cols.ids)
+        best, fail = [0.0] * k, [1.0] * k
+        for peer, c in claims:
+            p = cols.p_at(c, peer - 1)
+            if p > best[c]:
+                best[c] = p
+            fail[c] *= 1.0 - p
+        return best, fail
+
+    def _pending(self, t: int, r: int) -> list[tuple[int, int]]:
+        """(drone, hub) of the observed hubs' idle drones that have not proposed yet, for a policy
+        that plans for peers (in round 1: later rounds read proposals)."""
+        if r != 1 or not self.policy.plans_for_peers:
+            return []
+        order, place = self._schedule.positions(t, 1)
+        later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
+        peer_idle = self._peer_idle.get(t, {})
+        return [(d, h) for h in later for d in peer_idle.get(h, ())]
+
+    def _current(self, drones: list[int], cols: Columns) -> list[int] | None:
+        """Each drone's choice of this tick's earlier rounds (None: all idle, as in the first)."""
+        if not self._choice:
+            return None
+        index, choice = cols.index, self._choice
+        return [index.get(choice.get(d, -1), IDLE) for d in drones]
+
+    def _lists(self, t: int, drones: list[int], cols: Columns, claims, pending, current) -> ViewLists:
+        k, n = len(cols.ids), len(drones)
+        best, fail = claims if claims is not None else ([0.0] * k, [1.0] * k)
+        weighed: list[float] = []
+        for _, h in pending:
+            weighed += cols.weighed_list(h - 1)
+        return ViewLists(t, drones, cols.ids, cols.deadline_list, cols.p_list(self.hub - 1) * n,
+                         current if current is not None else [IDLE] * n, best, fail, [d for d, _ in pending], weighed)
+
+    def _view(self, t: int, drones: list[int], cols: Columns, claims, pending, current) -> HubView:
+        k, n = len(cols.ids), len(drones)
+        blank = _BLANK.get(k)
+        if blank is None:
+            blank = _BLANK[k] = (read_only(np.zeros(k)), read_only(np.ones(k)), read_only(np.zeros((0, k))))
+        claim_best, claim_fail = (np.array(claims[0]), np.array(claims[1])) if claims is not None else blank[:2]
+        pending_drones, weighed = _NO_DRONES, blank[2]
+        if pending:
+            pending_drones = np.array([d for d, _ in pending])
+            weighed = cols.weighed([h - 1 for _, h in pending])
         p_rows = self._rows.get(n)
         if p_rows is None:  # shared by this tick's turns: read-only
-            p_rows = self._rows[n] = read_only(np.repeat(self._rows[1], n, axis=0))
+            p_rows = self._rows[n] = read_only(np.repeat(cols.p_of(self.hub - 1)[None, :], n, axis=0))
         hubs = self._hub_columns.get(n)
         if hubs is None:
             hubs = self._hub_columns[n] = read_only(np.full(n, self.hub))
-        if self._choice:
-            current = np.array([index.get(self._choice.get(d, -1), IDLE) for d in drones])
-        else:  # the tick's first round: all idle
+        if current is None:
             all_idle = _ALL_IDLE.get(n)
             if all_idle is None:
                 all_idle = _ALL_IDLE[n] = read_only(np.full(n, IDLE))
-            current = all_idle
+            choices = all_idle
+        else:
+            choices = np.array(current)
         # positional: half the cost of keywords, in the fields' order
         return HubView(t, np.array(drones), hubs, cols.tasks, cols.starts, cols.deadlines,
-                       cols.travel(self.hub - 1, n), p_rows, current, claim_best, claim_fail, pending_drones, pending)
+                       cols.travel(self.hub - 1, n), p_rows, choices, claim_best, claim_fail, pending_drones, weighed)
 
     def take_turn(self, t: int, r: int) -> Proposal:
         """This hub's turn in round r: its idle drones respond; returns the proposal to publish, with
@@ -242,9 +268,14 @@ class Hub:
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._columns(t)
         drones = self._schedule.drone_order(t, r, self._idle)
-        x = self.policy.respond(self._view(t, r, drones, cols))
-        ids = self._task_ids
-        new = {d: ids[c] for d, c in zip(drones, x.tolist()) if c != IDLE}
+        claims, pending, current = self._claims(t, r, cols), self._pending(t, r), self._current(drones, cols)
+        x = None
+        if self._respond_lists is not None and (len(drones) + len(pending)) * len(cols.ids) < LIST_PAIRS:
+            x = self._respond_lists(self._lists(t, drones, cols, claims, pending, current))
+        if x is None:
+            x = self.policy.respond(self._view(t, drones, cols, claims, pending, current)).tolist()
+        ids = cols.ids
+        new = {d: ids[c] for d, c in zip(drones, x) if c != IDLE}
         changed = new != self._choice
         self._choice = new
         return Proposal(t, r, self.hub, tuple(sorted(new.items())), changed, time.perf_counter() - started)

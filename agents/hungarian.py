@@ -27,13 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, LIST_PAIRS, HubView, ViewLists
 from world.streams import counter_uniform_array, counter_uniform_pair
 
 PACKAGE_TIE = 1e-9  # the weight of the tie rule's preference, against the total p
 _PAIR_KEY = 0x5EED_0F_71E5
 
 
+_MARGIN = 1e-13  # hundreds of ulps of a two-row solve's totals (<= 2), a small fraction of the pair hash's gaps
 _SCALAR_PAIRS = 128  # up to this many pairs, remembered scalar hashes cost less than numpy's calls
 _pair = functools.lru_cache(maxsize=1 << 16)(functools.partial(counter_uniform_pair, _PAIR_KEY))
 
@@ -83,6 +84,58 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     return rows, cols
 
 
+def enumerated_assignment(p: list[list[float]], drones: list[int], tasks: list[int], ranks: list[int],
+                          columns: int) -> list[tuple[int, int]] | None:
+    """:func:`lexicographic_assignment`'s pairs with p > 0, by enumeration, where one side of ``p`` has
+    one or two members (there a numpy call costs more than the arithmetic); None where that solve would
+    not stop at its first perturbed try, or where its answer could rest on its arithmetic's rounding:
+    solve those with it.
+
+    Its first try is the assignment of largest total perturbed weight (the same numbers, made by the
+    same operations), positive on every pair with p > 0, so only those pairs count. On the side of
+    s <= 2 members each member needs only its s + 1 heaviest partners: a member matched beyond them
+    could move to one of the two or more of them still free, to an assignment at least as heavy and
+    other than the best; so the best and the second best of these few are those of all assignments.
+    With one member the solve finds the heaviest pair exactly (it subtracts every weight from the
+    largest, and only the largest gives 0): a tie is the only doubt, and the first try's upper bound
+    is that pair's side's largest p, exactly. With two members the best must be ahead of the second by
+    more than _MARGIN, and the total not within _MARGIN of the threshold of the bound.
+    """
+    n, m = len(p), len(tasks)
+    small = min(n, m)
+    if small > 2:
+        return None
+    eps = PACKAGE_TIE
+    scale = eps / (2 * columns * (n + 1))
+    preference = [eps * ((columns - r) / columns) for r in ranks]
+    options: list[list[tuple[float, int, int]]] = [[] for _ in range(small)]
+    for i, (row, d) in enumerate(zip(p, drones)):
+        for j, v in enumerate(row):
+            if v > 0.0:
+                options[i if n <= m else j].append((v + preference[j] + scale * _pair(d, tasks[j]), i, j))
+    tops = [sorted(o, reverse=True)[:small + 1] for o in options]
+    slack = eps / (8 * columns)
+    if small == 1:
+        top = tops[0]
+        if len(top) > 1 and top[0][0] == top[1][0]:
+            return None
+        if not top:
+            return []
+        _, i, j = top[0]
+        bound = max(p[0]) if n == 1 else max(row[0] for row in p)
+        return [(i, j)] if p[i][j] >= bound - slack else None
+    side = 2 if n <= m else 1  # the other side's index in an option
+    candidates = [(0.0, ()), *((a[0], (a,)) for top in tops for a in top),
+                  *((a[0] + b[0], (a, b)) for a in tops[0] for b in tops[1] if a[side] != b[side])]
+    candidates.sort(key=lambda c: c[0], reverse=True)
+    if len(candidates) > 1 and candidates[0][0] - candidates[1][0] <= _MARGIN:
+        return None
+    pairs = sorted((i, j) for _, i, j in candidates[0][1])
+    total = sum(p[i][j] for i, j in pairs)
+    bound = min(sum(max(row) for row in p), sum(max(row[j] for row in p) for j in range(m)))
+    return pairs if total - (bound - slack) > _MARGIN else None
+
+
 @dataclass(frozen=True)
 class Hungarian:
     max_rounds: int = 1
@@ -93,6 +146,8 @@ class Hungarian:
 
     def respond(self, view: HubView) -> np.ndarray:
         n, k = view.p.shape
+        if (n + len(view.pending_drones)) * k < LIST_PAIRS:
+            return np.array(self.respond_lists(ViewLists.of(view)), dtype=int)
         free = np.flatnonzero(~view.claimed)
         if n == 0 or free.size == 0:
             return np.full(n, IDLE)
@@ -108,3 +163,22 @@ class Hungarian:
             if r < n and p[r, c] > 0.0:
                 x[r] = columns[c]
         return np.array(x, dtype=int)
+
+    def respond_lists(self, view: ViewLists) -> list[int]:
+        n, k = len(view.drones), len(view.tasks)
+        free = [c for c, f in enumerate(view.claim_fail) if not f < 1.0]
+        if n == 0 or not free:
+            return [IDLE] * n
+        flat, ids = view.p + view.pending, view.drones + view.pending_drones
+        p = [[flat[i * k + c] for c in free] for i in range(len(ids))]
+        tasks = [view.tasks[c] for c in free]
+        pairs = enumerated_assignment(p, ids, tasks, free, k)
+        if pairs is None:
+            rows, cols = lexicographic_assignment(np.array(p, dtype=float), np.array(ids), np.array(tasks),
+                                                  np.array(free), k)
+            pairs = list(zip(rows.tolist(), cols.tolist()))
+        x = [IDLE] * n
+        for r, c in pairs:
+            if r < n and p[r][c] > 0.0:
+                x[r] = free[c]
+        return x

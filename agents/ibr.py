@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import kernels
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, HubView, ViewLists
 
 
 def marginal_gains(view: HubView, x, i: int, welfare: str) -> np.ndarray:
@@ -51,14 +51,21 @@ class IBR:
         """Each drone in turn takes the first package of largest positive U_i(k) (:func:`marginal_gains`),
         else stays idle."""
         n, m = view.p.shape
-        use_max = self.welfare == "max"
         compiled = kernels.IBR.pick(n * m)
-        if compiled is not None:
-            x = view.current.astype(np.int64)
-            compiled(kernels.flat(view.p), kernels.flat(view.claim_best), kernels.flat(view.claim_fail), x, use_max,
-                     np.empty(m))
-            return x
-        x = view.current.tolist()
-        kernels.ibr_respond(view.p.ravel().tolist(), view.claim_best.tolist(), view.claim_fail.tolist(), x, use_max,
-                            [0.0] * m)
-        return np.array(x, dtype=int)
+        if compiled is None:
+            return np.array(self._scan(ViewLists.of(view)), dtype=int)
+        x = view.current.astype(np.int64)
+        compiled(kernels.flat(view.p), kernels.flat(view.claim_best), kernels.flat(view.claim_fail), x,
+                 self.welfare == "max", np.empty(m))
+        return x
+
+    def respond_lists(self, view: ViewLists) -> list[int] | None:
+        if kernels.IBR.pick(len(view.p)) is not None:
+            return None
+        return self._scan(view)
+
+    def _scan(self, view: ViewLists) -> list[int]:
+        x = list(view.current)
+        kernels.ibr_respond(view.p, view.claim_best, view.claim_fail, x, self.welfare == "max",
+                            [0.0] * len(view.tasks))
+        return x

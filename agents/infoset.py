@@ -52,19 +52,31 @@ def read_only(a: np.ndarray) -> np.ndarray:
 class Packages:
     """The available packages in the tie rule's order of preference (by number under ``index``), with
     what does not depend on the time: kept from step to step while they stay the same (so read-only).
-    Arrays other than those every view reads are made when first read: a small hub's turn reads only a
-    few of them."""
+    Arrays are made when first read: a small hub's turn reads lists."""
 
     def __init__(self, ids: list[int], rows: list[tuple], n_hubs: int) -> None:
         self.ids = ids  # package numbers, in order
         self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
-        self.index = dict(zip(ids, range(len(ids))))  # package number -> column
-        # what every turn's view reads
-        self.tasks = read_only(np.array(ids, dtype=int))
-        self.starts = read_only(np.array([r[0] for r in rows], dtype=float))
-        self.deadlines = read_only(np.array([r[1] for r in rows], dtype=float))
+        self.deadline_list = [r[1] for r in rows]
         self._travel: dict[tuple[int, int], np.ndarray] = {}
+
+    @lazy
+    def index(self) -> dict[int, int]:
+        """Package number -> column."""
+        return dict(zip(self.ids, range(len(self.ids))))
+
+    @lazy
+    def tasks(self) -> np.ndarray:
+        return read_only(np.array(self.ids, dtype=int))
+
+    @lazy
+    def starts(self) -> np.ndarray:
+        return read_only(np.array([r[0] for r in self.rows], dtype=float))
+
+    @lazy
+    def deadlines(self) -> np.ndarray:
+        return read_only(np.array(self.deadline_list, dtype=float))
 
     def _matrix(self, field: int, dtype) -> np.ndarray:
         return read_only(np.array([r[field] for r in self.rows], dtype=dtype).reshape(-1, self._h))
@@ -98,18 +110,37 @@ class Packages:
 
 class Columns:
     """The available packages at one step (:class:`Packages`) and their success probabilities, per hub
-    or all at once, computed when first read."""
+    or all at once, as arrays or lists, computed when first read."""
 
     def __init__(self, now: float, packages: Packages) -> None:
         self.now = now  # p = F(deadline - now)
         self.packages = packages
         self.ids = packages.ids
-        self.index = packages.index
+        self.deadline_list = packages.deadline_list
         self._rows = packages.rows
         self._columns: dict[int, np.ndarray] = {}
-        self.tasks = packages.tasks  # (K,) package numbers
-        self.starts = packages.starts  # (K,) window starts
-        self.deadlines = packages.deadlines  # (K,) window ends
+        self._lists: dict[int, list[float]] = {}
+        self._weighed: dict[int, list[float]] = {}
+
+    @lazy
+    def index(self) -> dict[int, int]:
+        """Package number -> column."""
+        return self.packages.index
+
+    @lazy
+    def tasks(self) -> np.ndarray:
+        """(K,) package numbers."""
+        return self.packages.tasks
+
+    @lazy
+    def starts(self) -> np.ndarray:
+        """(K,) window starts."""
+        return self.packages.starts
+
+    @lazy
+    def deadlines(self) -> np.ndarray:
+        """(K,) window ends."""
+        return self.packages.deadlines
 
     @lazy
     def mu(self) -> np.ndarray:
@@ -141,12 +172,31 @@ class Columns:
             if "p" in self.__dict__:  # all columns are there already
                 column = self.p[:, h]
             elif len(self.ids) <= _SCALAR_UP_TO:  # a few numbers: cheaper one by one than by numpy calls
-                t = self.now
-                column = np.array([prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows], dtype=float)
+                column = np.array(self.p_list(h), dtype=float)
             else:
                 column = prepared_cdf(self.deadlines - self.now, self.mu[:, h], self._inv[:, h])
             self._columns[h] = column
         return column
+
+    def p_list(self, h: int) -> list[float]:
+        """:meth:`p_of` as a list (not to be written into)."""
+        row = self._lists.get(h)
+        if row is None:
+            if "p" in self.__dict__ or h in self._columns or len(self.ids) > _SCALAR_UP_TO:
+                row = self.p_of(h).tolist()
+            else:
+                t = self.now
+                row = [prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows]
+            self._lists[h] = row
+        return row
+
+    def weighed_list(self, h: int) -> list[float]:
+        """The success probability of a drone of hub index h, 0 where that hub does not sense the
+        package, as a list (not to be written into)."""
+        row = self._weighed.get(h)
+        if row is None:
+            row = self._weighed[h] = [p if r[4][h] else 0.0 for p, r in zip(self.p_list(h), self._rows)]
+        return row
 
     def weighed(self, hubs: list[int]) -> np.ndarray:
         """(len(hubs), K) the success probability of a drone of each hub index (0-based), 0 where that
@@ -154,8 +204,7 @@ class Columns:
         place = {h: i for i, h in enumerate(dict.fromkeys(hubs))}  # one row per hub, copied per drone
         if "p" in self.__dict__ or len(place) * len(self.ids) > _SCALAR_UP_TO:
             return (self.p[:, hubs] * self.in_range[:, hubs]).T
-        table = np.array([[p if r[4][h] else 0.0 for p, r in zip(self.p_of(h).tolist(), self._rows)] for h in place],
-                         dtype=float).reshape(len(place), len(self.ids))
+        table = np.array([self.weighed_list(h) for h in place], dtype=float).reshape(len(place), len(self.ids))
         return table[[place[h] for h in hubs]]
 
     def p_at(self, c: int, h: int) -> float:
@@ -225,7 +274,7 @@ class TaskBook:
             ids = sorted(self._rows)
             self._sorted = Packages(ids, [self._rows[k] for k in ids], self._scenario.n_hubs)
         packages = self._sorted
-        order = self._ties.order(t, packages.ids, packages.deadlines)
+        order = self._ties.order(t, packages.ids, packages.deadline_list)
         if order is not None:
             packages = Packages([packages.ids[i] for i in order], [packages.rows[i] for i in order],
                                 self._scenario.n_hubs)

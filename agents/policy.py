@@ -24,7 +24,11 @@ this and nothing more.
 
 Optional: ``centralisable: bool`` (it claims that under the complete graph, with every hub sensing
 every package, the hubs' turns give what one planner deciding for all drones gives:
-``mrta check-policy`` then tests it), ``label`` and ``colour`` (its name and colour in figures).
+``mrta check-policy`` then tests it), ``label`` and ``colour`` (its name and colour in figures), and
+``respond_lists(view: ViewLists) -> list[int] | None``: the same answer from the same numbers as
+Python lists, or None to be given the :class:`HubView` instead. A hub offers it turns of fewer than
+:data:`LIST_PAIRS` (drone, package) pairs, where making numpy arrays costs more than a small turn's
+arithmetic (the built-in policies have it; a policy from outside the package always gets a HubView).
 
 **The rules.** ``respond`` holds no state between calls and draws no random numbers: the order in
 which drones respond is the turn protocol's, so the outcome is a pure function of the seed. It must
@@ -54,6 +58,10 @@ import numpy as np
 
 IDLE = -1
 """A choice index meaning: stay idle at the hub."""
+
+LIST_PAIRS = 400
+"""Turns of fewer (drone, package) pairs than this, own and pending drones counted, are offered as
+lists to a policy that has ``respond_lists``."""
 
 
 class HubView(NamedTuple):
@@ -85,6 +93,28 @@ class HubView(NamedTuple):
     def claimed(self) -> np.ndarray:
         """Packages that some observed hub's drone currently chooses."""
         return self.claim_fail < 1.0
+
+
+class ViewLists(NamedTuple):
+    """A :class:`HubView`'s numbers as Python lists, matrices flat by rows (``p[i * K + k]``, as the
+    scalar kernels of :mod:`agents.kernels` read them); what a view does not say is not here."""
+
+    t: int
+    drones: list[int]
+    tasks: list[int]
+    deadlines: list[float]
+    p: list[float]  # n * K
+    current: list[int]
+    claim_best: list[float]
+    claim_fail: list[float]
+    pending_drones: list[int]
+    pending: list[float]  # m * K
+
+    @classmethod
+    def of(cls, view: HubView) -> ViewLists:
+        return cls(view.t, view.drones.tolist(), view.tasks.tolist(), view.deadlines.tolist(), view.p.ravel().tolist(),
+                   view.current.tolist(), view.claim_best.tolist(), view.claim_fail.tolist(),
+                   view.pending_drones.tolist(), view.pending.ravel().tolist())
 
 
 @runtime_checkable

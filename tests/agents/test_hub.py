@@ -38,3 +38,42 @@ def test_a_hub_waits_for_the_proposals_it_reads():
     assert first.ready(0, 1) and not second.ready(0, 1)
     second.on_proposal(Proposal(0, 1, order[0], (), False, 0.0))
     assert second.ready(0, 1)
+
+
+CASES = [dict(policy="ibr"), dict(policy="ibr", welfare="at-least-one", graph="ring", ties="random"),
+         dict(policy="edd", graph="star", ties="deadline"), dict(policy="hungarian"),
+         dict(policy="hungarian", graph="gamma3", ties="random"),
+         dict(policy="hungarian", depots=10, drones=100, horizon=60, ties="deadline")]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(map(str, c.values())))
+def test_a_small_turn_offers_as_lists_the_numbers_of_its_view(monkeypatch, case):
+    from agents.policy import ViewLists
+
+    offered = []
+    original = Hub._lists
+
+    def lists(hub, t, drones, cols, claims, pending, current):
+        made = original(hub, t, drones, cols, claims, pending, current)
+        assert made == ViewLists.of(hub._view(t, drones, cols, claims, pending, current))
+        offered.append(bool(claims) + 2 * bool(pending) + 4 * (current is not None))
+        return made
+
+    monkeypatch.setattr(Hub, "_lists", lists)
+    run_episode(load(seed=3, **case), 0)
+    # claims, pending drones and earlier rounds' choices each appear where the policy reads them
+    wanted = {"ibr": {1, 4}, "edd": {1}, "hungarian": {1, 2}}[case["policy"]]
+    assert all(any(o & bit for o in offered) for bit in wanted)
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(map(str, c.values())))
+def test_outcomes_are_those_of_views_and_scipy_alone(monkeypatch, case):
+    """The lists, and Hungarian's enumeration of small assignments, change no outcome."""
+    from agents import hub, hungarian
+
+    config = load(seed=3, **case)
+    fast = run_episode(config, 1)
+    monkeypatch.setattr(hub, "LIST_PAIRS", 0)
+    monkeypatch.setattr(hungarian, "LIST_PAIRS", 0)
+    slow = run_episode(config, 1)
+    assert fast.outcomes == slow.outcomes and fast.dispatches == slow.dispatches and fast.rounds == slow.rounds

@@ -1,0 +1,92 @@
+"""Hungarian's scalar path for small turns gives the SciPy path's assignment: the enumeration where one
+side has one or two members, and the policy's answer from lists as from arrays."""
+
+import numpy as np
+import pytest
+
+from agents import hungarian
+from agents.hungarian import Hungarian, enumerated_assignment, lexicographic_assignment
+from agents.policy import IDLE, HubView
+
+
+def _p(rng, n, m):
+    """p of a small turn, many of them with exact ties, ties closer than the perturbation, or rows
+    shared by the drones of one hub (which only the pair hash tells apart)."""
+    kind = int(rng.integers(0, 4))
+    if kind == 0:
+        return rng.choice([0.0, 0.25, 0.5, 1.0, 1.0], size=(n, m))
+    if kind == 1:
+        return np.clip(1.0 - rng.integers(0, 3, size=(n, m)) * 1e-11 * rng.random((n, m)), 0, 1) * (rng.random((n, m)) < .8)
+    if kind == 2:
+        return rng.random((n, m)) * (rng.random((n, m)) < 0.7)
+    return rng.choice([0.0, 0.5, 0.9, 1.0, 1.0], size=(3, m))[rng.integers(0, 3, n)]
+
+
+def test_enumeration_gives_the_lexicographic_assignment():
+    rng = np.random.default_rng(11)
+    compared = declined = 0
+    for _ in range(4000):
+        small, large = int(rng.integers(1, 3)), int(rng.integers(1, 12))
+        n, m = (small, large) if rng.random() < 0.5 else (large, small)
+        p = _p(rng, n, m)
+        columns = m + int(rng.integers(0, 5))
+        ranks = rng.choice(columns, m, replace=False)
+        drones, tasks = rng.choice(1000, n, replace=False), rng.choice(100000, m, replace=False)
+        got = enumerated_assignment(p.tolist(), drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
+        if got is None:
+            declined += 1
+            continue
+        rows, cols = lexicographic_assignment(p, drones, tasks, ranks, columns)
+        assert got == sorted((int(r), int(c)) for r, c in zip(rows, cols) if p[r, c] > 0)
+        compared += 1
+    assert declined < compared / 10  # it answers nearly always: the SciPy path is the exception
+
+
+def test_enumeration_leaves_three_by_three_to_the_solver():
+    p = np.ones((3, 3))
+    assert enumerated_assignment(p.tolist(), [0, 1, 2], [0, 1, 2], [0, 1, 2], 3) is None
+
+
+def test_a_tie_only_the_solvers_rounding_could_break_is_left_to_it():
+    # two drones of one hub, two packages they value alike and prefer alike only by the pair hash:
+    # a gap of the hash this small is within the margin, so the solver decides
+    p = [[1.0, 1.0], [1.0, 1.0]]
+    margin = hungarian._MARGIN
+    found = None
+    for d in range(2000):
+        a = hungarian._pair(0, d) - hungarian._pair(0, d + 1) - hungarian._pair(1, d) + hungarian._pair(1, d + 1)
+        if abs(a) * hungarian.PACKAGE_TIE / (2 * 2 * 3) < margin:
+            found = d
+            break
+    assert found is not None
+    assert enumerated_assignment(p, [0, 1], [found, found + 1], [0, 0], 2) is None
+
+
+def _view(rng, n, k, pending):
+    p_hub = _p(rng, 1, k)[0]
+    claims = rng.choice([0.0, 0.0, 0.5, 1.0], k)
+    of = rng.integers(0, 3, pending)
+    weighed = _p(rng, 3, k)[of] if pending else np.zeros((0, k))
+    return HubView(t=0, drones=rng.choice(50, n, replace=False), hubs=np.ones(n, int), tasks=rng.choice(500, k, replace=False),
+                   starts=np.zeros(k), deadlines=np.zeros(k), travel=np.ones((n, k)), p=np.repeat(p_hub[None, :], n, 0),
+                   current=np.full(n, IDLE), claim_best=claims, claim_fail=1 - claims,
+                   pending_drones=rng.choice(np.arange(50, 100), pending, replace=False), pending=weighed)
+
+
+def test_the_policy_answers_from_lists_as_from_arrays(monkeypatch):
+    rng = np.random.default_rng(12)
+    views = [_view(rng, int(rng.integers(1, 5)), int(rng.integers(1, 10)), int(rng.integers(0, 12)))
+             for _ in range(1000)]
+    from_lists = [Hungarian().respond(v).tolist() for v in views]
+    monkeypatch.setattr(hungarian, "LIST_PAIRS", 0)
+    assert from_lists == [Hungarian().respond(v).tolist() for v in views]
+    assert sum(x != [IDLE] * len(x) for x in from_lists) > 400  # not vacuous: drones are sent
+
+
+@pytest.mark.parametrize("n,k", [(0, 3), (2, 0)])
+def test_nobody_or_nothing_to_assign(n, k):
+    view = HubView(t=0, drones=np.arange(n), hubs=np.ones(n, int), tasks=np.arange(k), starts=np.zeros(k),
+                   deadlines=np.zeros(k), travel=np.ones((n, k)), p=np.ones((n, k)), current=np.full(n, IDLE),
+                   claim_best=np.zeros(k), claim_fail=np.ones(k), pending_drones=np.zeros(0, int),
+                   pending=np.zeros((0, k)))
+    assert Hungarian().respond(view).tolist() == [IDLE] * n
