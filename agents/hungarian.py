@@ -84,53 +84,55 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     return rows, cols
 
 
-def enumerated_assignment(p: list[list[float]], drones: list[int], tasks: list[int], ranks: list[int],
-                          columns: int) -> list[tuple[int, int]] | None:
-    """:func:`lexicographic_assignment`'s pairs with p > 0, by enumeration, where one side of ``p`` has
-    one or two members (there a numpy call costs more than the arithmetic); None where that solve would
-    not stop at its first perturbed try, or where its answer could rest on its arithmetic's rounding:
-    solve those with it.
+def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], ranks: list[int],
+                     columns: int) -> list[tuple[int, int]] | None:
+    """:func:`lexicographic_assignment`'s pairs with p > 0 for a small ``p`` given as lists (where numpy's
+    calls cost more than the arithmetic): its first perturbed try, from the same weights made by the
+    same operations; None where it would try again, or where the answer here could differ from that
+    solve's by a rounding: solve those with it.
 
-    Its first try is the assignment of largest total perturbed weight (the same numbers, made by the
-    same operations), positive on every pair with p > 0, so only those pairs count. On the side of
-    s <= 2 members each member needs only its s + 1 heaviest partners: a member matched beyond them
-    could move to one of the two or more of them still free, to an assignment at least as heavy and
-    other than the best; so the best and the second best of these few are those of all assignments.
-    With one member the solve finds the heaviest pair exactly (it subtracts every weight from the
-    largest, and only the largest gives 0): a tie is the only doubt, and the first try's upper bound
-    is that pair's side's largest p, exactly. With two members the best must be ahead of the second by
-    more than _MARGIN, and the total not within _MARGIN of the threshold of the bound.
+    The first try is the assignment of largest total weight, positive exactly on the pairs with p > 0.
+    Where one side has one or two members it is found by enumeration: each member needs only its
+    s + 1 heaviest partners (s <= 2 members), since a member matched beyond them could move to one of
+    the two or more of them still free, to an assignment at least as heavy and other than the best; so
+    the best and the second best of these few are those of all. With one member the solve finds the
+    heaviest pair exactly (it subtracts every weight from the largest, and only the largest gives 0):
+    a tie is the only doubt, and the try's upper bound is that member's largest p, exactly. With two,
+    the best must be ahead of the second by more than _MARGIN. Larger ones take one solve of the same
+    weights. The decision to stop at the first try (its total against the bound) must not be within
+    _MARGIN of its threshold, where the order of a sum could change it.
     """
     n, m = len(p), len(tasks)
-    small = min(n, m)
-    if small > 2:
-        return None
     eps = PACKAGE_TIE
     scale = eps / (2 * columns * (n + 1))
     preference = [eps * ((columns - r) / columns) for r in ranks]
-    options: list[list[tuple[float, int, int]]] = [[] for _ in range(small)]
-    for i, (row, d) in enumerate(zip(p, drones)):
-        for j, v in enumerate(row):
-            if v > 0.0:
-                options[i if n <= m else j].append((v + preference[j] + scale * _pair(d, tasks[j]), i, j))
-    tops = [sorted(o, reverse=True)[:small + 1] for o in options]
+    weight = [[v + preference[j] + scale * _pair(d, tasks[j]) if v > 0.0 else 0.0 for j, v in enumerate(row)]
+              for row, d in zip(p, drones)]
     slack = eps / (8 * columns)
+    small = min(n, m)
     if small == 1:
-        top = tops[0]
-        if len(top) > 1 and top[0][0] == top[1][0]:
-            return None
-        if not top:
+        side = weight[0] if n == 1 else [row[0] for row in weight]
+        w = max(side)
+        if w == 0.0:
             return []
-        _, i, j = top[0]
+        if side.count(w) > 1:
+            return None
+        i, j = (0, side.index(w)) if n == 1 else (side.index(w), 0)
         bound = max(p[0]) if n == 1 else max(row[0] for row in p)
         return [(i, j)] if p[i][j] >= bound - slack else None
-    side = 2 if n <= m else 1  # the other side's index in an option
-    candidates = [(0.0, ()), *((a[0], (a,)) for top in tops for a in top),
-                  *((a[0] + b[0], (a, b)) for a in tops[0] for b in tops[1] if a[side] != b[side])]
-    candidates.sort(key=lambda c: c[0], reverse=True)
-    if len(candidates) > 1 and candidates[0][0] - candidates[1][0] <= _MARGIN:
-        return None
-    pairs = sorted((i, j) for _, i, j in candidates[0][1])
+    if small == 2:
+        transposed = n > m
+        members = list(zip(*weight)) if transposed else weight
+        tops = [sorted(((w, j) for j, w in enumerate(row) if w > 0.0), reverse=True)[:3] for row in members]
+        candidates = [(0.0, ()), *((w, ((a, j),)) for a, top in enumerate(tops) for w, j in top),
+                      *((w + v, ((0, j), (1, k))) for w, j in tops[0] for v, k in tops[1] if j != k)]
+        candidates.sort(key=lambda c: c[0], reverse=True)
+        if len(candidates) > 1 and candidates[0][0] - candidates[1][0] <= _MARGIN:
+            return None
+        pairs = sorted((j, a) if transposed else (a, j) for a, j in candidates[0][1])
+    else:
+        rows, cols = linear_sum_assignment(np.array(weight), maximize=True)
+        pairs = [(i, j) for i, j in zip(rows.tolist(), cols.tolist()) if p[i][j] > 0.0]
     total = sum(p[i][j] for i, j in pairs)
     bound = min(sum(max(row) for row in p), sum(max(row[j] for row in p) for j in range(m)))
     return pairs if total - (bound - slack) > _MARGIN else None
@@ -172,7 +174,7 @@ class Hungarian:
         flat, ids = view.p + view.pending, view.drones + view.pending_drones
         p = [[flat[i * k + c] for c in free] for i in range(len(ids))]
         tasks = [view.tasks[c] for c in free]
-        pairs = enumerated_assignment(p, ids, tasks, free, k)
+        pairs = small_assignment(p, ids, tasks, free, k)
         if pairs is None:
             rows, cols = lexicographic_assignment(np.array(p, dtype=float), np.array(ids), np.array(tasks),
                                                   np.array(free), k)

@@ -25,6 +25,7 @@ from world.streams import counter_uniform_words, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
 _BLOCK = 256  # ticks whose orders are drawn together (one vectorised hash per block and round)
+_LATER_BLOCK = 64  # the same for drone orders of the rounds after the first, which fewer ticks have
 _T_LIMIT = 1 << 24  # the counter word's tick field
 _GROUPED: dict[tuple, dict] = {}
 
@@ -39,15 +40,15 @@ class TurnSchedule:
         # per period, per hub order: its phases and each hub's place (shared by the schedules of one graph)
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
         self._hub_draws: dict[tuple[int, int], list[tuple[int, ...]]] = {}
-        self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
+        self._drone_draws: dict[tuple[int, int], np.ndarray] = {}  # per block of ticks and round
         self._last_draws: tuple[tuple[int, int], list[float]] = ((-1, 0), [])
         self._width = 16  # drones drawn for
 
     def _block(self, t: int, r: int, field: int, ids: list[int], ticks: int = _BLOCK) -> np.ndarray:
-        """(ticks, ids) uniforms from the start of the block holding tick t (``ticks=1``: tick t alone):
-        entry [s, i] is ``counter_uniform(key, pack(field, r, ids[i], t0 + s))``."""
+        """(ticks, ids) uniforms from the start t0 of the block of ``ticks`` ticks holding tick t: entry
+        [s, i] is ``counter_uniform(key, pack(field, r, ids[i], t0 + s))``."""
         pack(field, r, max(ids), t)  # the counter's range check
-        t0 = t - t % _BLOCK if ticks == _BLOCK else t
+        t0 = t - t % ticks
         steps = np.arange(t0, min(t0 + ticks, _T_LIMIT), dtype=np.uint64)
         words = (np.uint64(field << 56 | r << 44) | (np.asarray(ids, dtype=np.uint64) << np.uint64(24))[None, :]
                  | steps[:, None])
@@ -108,17 +109,16 @@ class TurnSchedule:
         return sorted(drones, key=self._drone_draws_at(t, r, max(drones)).__getitem__)
 
     def _drone_draws_at(self, t: int, r: int, top: int) -> list[float]:
-        """Round r's draws of drones 0..top (at least) at tick t. Every tick has a round 1: its draws
-        are made for a block of ticks at once; a later round's, which few ticks have, for its tick alone."""
+        """Round r's draws of drones 0..top (at least) at tick t, made for a block of ticks at once: every
+        tick has a round 1, and a tick that has a round r > 1 tends to have neighbours that have one too
+        (a numpy call for one tick costs nearly what it costs for dozens)."""
         if self._last_draws[0] == (t, r) and len(self._last_draws[1]) > top:
             return self._last_draws[1]
         self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
-        if r == 1:
-            block = self._drone_draws.get(t // _BLOCK)
-            if block is None or block.shape[1] <= top:
-                block = self._drone_draws[t // _BLOCK] = self._block(t, 1, _DRONE_ORDER, list(range(self._width)))
-            draws = block[t % _BLOCK].tolist()
-        else:
-            draws = self._block(t, r, _DRONE_ORDER, list(range(self._width)), ticks=1)[0].tolist()
+        ticks = _BLOCK if r == 1 else _LATER_BLOCK
+        block = self._drone_draws.get((t // ticks, r))
+        if block is None or block.shape[1] <= top:
+            block = self._drone_draws[(t // ticks, r)] = self._block(t, r, _DRONE_ORDER, list(range(self._width)), ticks)
+        draws = block[t % ticks].tolist()
         self._last_draws = ((t, r), draws)
         return draws

@@ -1,11 +1,11 @@
-"""Hungarian's scalar path for small turns gives the SciPy path's assignment: the enumeration where one
-side has one or two members, and the policy's answer from lists as from arrays."""
+"""Hungarian's path for small turns gives the SciPy path's assignment: from lists (an enumeration where
+one side has one or two members, one solve elsewhere) as from arrays."""
 
 import numpy as np
 import pytest
 
 from agents import hungarian
-from agents.hungarian import Hungarian, enumerated_assignment, lexicographic_assignment
+from agents.hungarian import Hungarian, small_assignment, lexicographic_assignment
 from agents.policy import IDLE, HubView
 
 
@@ -22,29 +22,36 @@ def _p(rng, n, m):
     return rng.choice([0.0, 0.5, 0.9, 1.0, 1.0], size=(3, m))[rng.integers(0, 3, n)]
 
 
-def test_enumeration_gives_the_lexicographic_assignment():
+def test_small_assignment_is_the_lexicographic_assignment():
     rng = np.random.default_rng(11)
     compared = declined = 0
     for _ in range(4000):
-        small, large = int(rng.integers(1, 3)), int(rng.integers(1, 12))
+        small, large = int(rng.integers(1, 5)), int(rng.integers(1, 12))
         n, m = (small, large) if rng.random() < 0.5 else (large, small)
         p = _p(rng, n, m)
         columns = m + int(rng.integers(0, 5))
         ranks = rng.choice(columns, m, replace=False)
         drones, tasks = rng.choice(1000, n, replace=False), rng.choice(100000, m, replace=False)
-        got = enumerated_assignment(p.tolist(), drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
+        got = small_assignment(p.tolist(), drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
         if got is None:
             declined += 1
             continue
         rows, cols = lexicographic_assignment(p, drones, tasks, ranks, columns)
         assert got == sorted((int(r), int(c)) for r, c in zip(rows, cols) if p[r, c] > 0)
         compared += 1
-    assert declined < compared / 10  # it answers nearly always: the SciPy path is the exception
+    assert declined < compared / 5  # most are answered here: near-ties below the perturbation go to the retries
 
 
-def test_enumeration_leaves_three_by_three_to_the_solver():
-    p = np.ones((3, 3))
-    assert enumerated_assignment(p.tolist(), [0, 1, 2], [0, 1, 2], [0, 1, 2], 3) is None
+def test_a_first_try_short_of_the_bound_is_left_to_the_retries():
+    # the preferred package is worth 3e-10 less: the first try takes it, below the bound by more than
+    # the tolerance, and only the retries let weight win (tests/agents/test_ties.py)
+    p = [[1.0 - 3e-10, 1.0]]
+    assert small_assignment(p, [0], [0, 1], [0, 1], 2) is None
+    view = HubView(t=0, drones=np.arange(1), hubs=np.ones(1, int), tasks=np.arange(2), starts=np.zeros(2),
+                   deadlines=np.zeros(2), travel=np.ones((1, 2)), p=np.array(p), current=np.full(1, IDLE),
+                   claim_best=np.zeros(2), claim_fail=np.ones(2), pending_drones=np.zeros(0, int),
+                   pending=np.zeros((0, 2)))
+    assert Hungarian().respond(view).tolist() == [1]
 
 
 def test_a_tie_only_the_solvers_rounding_could_break_is_left_to_it():
@@ -59,7 +66,7 @@ def test_a_tie_only_the_solvers_rounding_could_break_is_left_to_it():
             found = d
             break
     assert found is not None
-    assert enumerated_assignment(p, [0, 1], [found, found + 1], [0, 0], 2) is None
+    assert small_assignment(p, [0, 1], [found, found + 1], [0, 0], 2) is None
 
 
 def _view(rng, n, k, pending):
