@@ -26,13 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, LIST_PAIRS, HubView, ViewLists
 from world.streams import counter_uniform_array, counter_uniform_pair
 
 PACKAGE_TIE = 1e-9  # the weight of the tie rule's preference, against the total p
 _PAIR_KEY = 0x5EED_0F_71E5
 
 
+_MARGIN = 1e-13  # hundreds of ulps of a two-row solve's totals (<= 2), a small fraction of the pair hash's gaps
 _SCALAR_PAIRS = 128  # up to this many pairs, remembered scalar hashes cost less than numpy's calls
 _pair = functools.lru_cache(maxsize=1 << 16)(functools.partial(counter_uniform_pair, _PAIR_KEY))
 
@@ -84,6 +85,62 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     return rows, cols
 
 
+def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], ranks: list[int],
+                     columns: int) -> list[tuple[int, int]] | None:
+    """:func:`lexicographic_assignment`'s pairs with p > 0 for a small ``p`` given as lists (where numpy's
+    calls cost more than the arithmetic): its first perturbed try, from the same weights made by the
+    same operations; None where it would try again, or where the answer here could differ from that
+    solve's by a rounding: solve those with it.
+
+    The first try is the assignment of largest total weight, positive exactly on the pairs with p > 0.
+    Where one side has one or two members it is found by enumeration: each member needs only its
+    s + 1 heaviest partners (s <= 2 members), since a member matched beyond them could move to one of
+    the two or more of them still free, to an assignment at least as heavy and other than the best; so
+    the best and the second best of these few are those of all. With one member the solve finds the
+    heaviest pair exactly (it subtracts every weight from the largest, and only the largest gives 0):
+    a tie is the only doubt, and the try's upper bound is that member's largest p, exactly. With two,
+    the best must be ahead of the second by more than _MARGIN. Larger ones take one solve of the same
+    weights. The decision to stop at the first try (its total against the bound) must not be within
+    _MARGIN of its threshold, where the order of a sum could change it.
+    """
+    n, m = len(p), len(tasks)
+    eps = PACKAGE_TIE
+    scale = eps / (2 * columns * (n + 1))
+    preference = [eps * ((columns - r) / columns) for r in ranks]
+    weight = [[v + preference[j] + scale * _pair(d, tasks[j]) if v > 0.0 else 0.0 for j, v in enumerate(row)]
+              for row, d in zip(p, drones)]
+    slack = eps / (8 * columns)
+    small = min(n, m)
+    if small == 1:
+        side = weight[0] if n == 1 else [row[0] for row in weight]
+        w = max(side)
+        if w == 0.0:
+            return []
+        if side.count(w) > 1:
+            return None
+        i, j = (0, side.index(w)) if n == 1 else (side.index(w), 0)
+        bound = max(p[0]) if n == 1 else max(row[0] for row in p)
+        return [(i, j)] if p[i][j] >= bound - slack else None
+    if small == 2:
+        transposed = n > m
+        members = list(zip(*weight)) if transposed else weight
+        tops = [sorted(((w, j) for j, w in enumerate(row) if w > 0.0), reverse=True)[:3] for row in members]
+        candidates = [(0.0, ()), *((w, ((a, j),)) for a, top in enumerate(tops) for w, j in top),
+                      *((w + v, ((0, j), (1, k))) for w, j in tops[0] for v, k in tops[1] if j != k)]
+        candidates.sort(key=lambda c: c[0], reverse=True)
+        if len(candidates) > 1 and candidates[0][0] - candidates[1][0] <= _MARGIN:
+            return None
+        pairs = sorted((j, a) if transposed else (a, j) for a, j in candidates[0][1])
+    else:
+        from scipy.optimize import linear_sum_assignment
+
+        rows, cols = linear_sum_assignment(np.array(weight), maximize=True)
+        pairs = [(i, j) for i, j in zip(rows.tolist(), cols.tolist()) if p[i][j] > 0.0]
+    total = sum(p[i][j] for i, j in pairs)
+    bound = min(sum(max(row) for row in p), sum(max(row[j] for row in p) for j in range(m)))
+    return pairs if total - (bound - slack) > _MARGIN else None
+
+
 @dataclass(frozen=True)
 class Hungarian:
     max_rounds: int = 1
@@ -94,6 +151,8 @@ class Hungarian:
 
     def respond(self, view: HubView) -> np.ndarray:
         n, k = view.p.shape
+        if (n + len(view.pending_drones)) * k < LIST_PAIRS:
+            return np.array(self.respond_lists(ViewLists.of(view)), dtype=int)
         free = np.flatnonzero(~view.claimed)
         if n == 0 or free.size == 0:
             return np.full(n, IDLE)
@@ -109,3 +168,22 @@ class Hungarian:
             if r < n and p[r, c] > 0.0:
                 x[r] = columns[c]
         return np.array(x, dtype=int)
+
+    def respond_lists(self, view: ViewLists) -> list[int]:
+        n, k = len(view.drones), len(view.tasks)
+        free = [c for c, f in enumerate(view.claim_fail) if not f < 1.0]
+        if n == 0 or not free:
+            return [IDLE] * n
+        flat, ids = view.p + view.pending, view.drones + view.pending_drones
+        p = [[flat[i * k + c] for c in free] for i in range(len(ids))]
+        tasks = [view.tasks[c] for c in free]
+        pairs = small_assignment(p, ids, tasks, free, k)
+        if pairs is None:
+            rows, cols = lexicographic_assignment(np.array(p, dtype=float), np.array(ids), np.array(tasks),
+                                                  np.array(free), k)
+            pairs = list(zip(rows.tolist(), cols.tolist()))
+        x = [IDLE] * n
+        for r, c in pairs:
+            if r < n and p[r][c] > 0.0:
+                x[r] = free[c]
+        return x
