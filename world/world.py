@@ -147,9 +147,9 @@ class World:
         self._any_fresh = False
         self._seen_by = [tuple(itertools.compress(range(n_hubs), row)) for row in self._visible]  # hub indices
         # per period, per hub index: the hub indices whose dispatches it learns of (:meth:`_told`)
-        periods = range(len(comm.periods)) if comm is not None else [0]
-        self._told_in = [[tuple(sorted(g - 1 for g in self._told(h, comm.periods[k].start if comm else 0)))
-                          for h in range(1, n_hubs + 1)] for k in periods]
+        starts = [p.start for p in comm.periods] if comm is not None else [0]
+        self._told_in = [[tuple(sorted(g - 1 for g in self._told(h, start))) for h in range(1, n_hubs + 1)]
+                         for start in starts]
 
     @property
     def n_hubs(self) -> int:
@@ -194,8 +194,8 @@ class World:
             heapq.heappush(self._open, (k.deadline, k.id))
         idle = self._idle_by_hub(t) if t >= self._idle_until else self._idle
         hubs = range(self.scenario.n_hubs)
-        # the reports' fields in order (t, hub, new_tasks, arrivals, idle, absent, attempted), made as tuples
-        # are: a third of the cost of the named tuple's own constructor, on every tick
+        # every tick makes H reports: with tuple.__new__ and the fields in order (t, hub, new_tasks, arrivals,
+        # idle, absent, attempted), a third of the cost of the named tuple's own constructor
         if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
             return [_tuple(TickReport, (t, h + 1, (), (), idle[h], (), ())) for h in hubs]
         seen: list[tuple[Task, ...]] = [()] * len(hubs)
