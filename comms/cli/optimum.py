@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from comms.cli import add_episode_flags, config_from, progress_bar
 from world.config import ConfigError
@@ -40,7 +41,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
             show(trial + 1, config.trials)
     best = np.array([a.delivered for a in answers], float)
     bound = np.array([a.bound for a in answers], float)
-    out = describe(config) | {
+    out: dict[str, Any] = describe(config) | {
         "optimum_mean": float(best.mean()),
         "bound_mean": float(bound.mean()),
         "gap_mean": float(np.mean([a.gap for a in answers])),
