@@ -102,6 +102,12 @@ class HubsInProcess:
         for hub in self._took:
             hub.on_commit(commit)
 
+    def at_rest(self) -> bool:
+        """Whether no hub could plan at this tick: each is then at rest at any later tick whose report
+        brings nothing new (:meth:`agents.hub.Hub.at_rest`), and such ticks may pass without the hubs
+        (:func:`world.clock.run_world`). A transport that reads every report must not say so."""
+        return not self._planning
+
 
 class FleetInProcess(HubsInProcess):
     """Transport of a global-view policy: the hubs are objects here as above, but each forwards its
@@ -118,6 +124,9 @@ class FleetInProcess(HubsInProcess):
     def send_reports(self, reports: list[TickReport]) -> None:
         super().send_reports(reports)
         self._sensed = sorted(reports, key=lambda report: report.hub)
+
+    def at_rest(self) -> bool:
+        return False  # the fleet planner plans at every tick, and its time is the step's
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         return {p.hub: self._deliver(self._hubs[p.hub].adopt(t, p.choices)._replace(planning_s=p.planning_s))
@@ -168,7 +177,8 @@ class Episode:
         started = time.perf_counter()
         rounds = 1 if isinstance(transport, FleetInProcess) else self.policy.max_rounds
         result = run_world(self.world, transport, self.config.horizon, rounds,
-                           welfare=setup.step_welfare(self.config, self.world), comm=self.graph)
+                           welfare=setup.step_welfare(self.config, self.world), comm=self.graph,
+                           at_rest=transport.at_rest if isinstance(transport, HubsInProcess) else None)
         result.wall_time = time.perf_counter() - started
         return result
 

@@ -47,15 +47,21 @@ def settle(round_: Callable[[int], bool], max_rounds: int) -> int:
 
 def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
               on_tick: Callable[[int], None] | None = None, welfare: StepWelfare | None = None,
-              comm: CommSchedule | None = None) -> EpisodeResult:
+              comm: CommSchedule | None = None, at_rest: Callable[[], bool] | None = None) -> EpisodeResult:
     """The episode; with ``welfare``, each step's dispatched welfare and its optimum are recorded too;
-    with ``comm``, gamma of the graph in force at each tick."""
+    with ``comm``, gamma of the graph in force at each tick. With ``at_rest``, the transport's word,
+    after a tick's rounds, that no hub could plan at it and none would take a later report that brings
+    nothing new (:meth:`agents.hub.Hub.at_rest`): the ticks until the world's reports bring something
+    new (:meth:`World.quiet_until`) then pass without the transport, each one round with no proposal,
+    as they would have gone through it."""
     step_times: list[float] = []
     gammas = comm.gammas(horizon) if comm is not None else []
     rounds_used: list[int] = []
     t = 0
     planning = 0.0
     proposals: dict[int, Proposal] = {}
+    quiet_until: float = 0  # the ticks before it pass without the transport
+    someone_idle = False  # whether some hub has an idle drone (unchanged over a quiet run)
 
     def round_(r: int) -> bool:  # round r of tick t
         nonlocal planning, proposals
@@ -70,11 +76,17 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         return changed
 
     for t in range(horizon):
-        reports = world.begin_tick(t)
-        transport.send_reports(reports)
         planning = 0.0
         proposals = {}
-        rounds = settle(round_, max_rounds)
+        quiet = t < quiet_until
+        if quiet:
+            world.pass_tick(t)
+            rounds = 1
+        else:
+            reports = world.begin_tick(t)
+            transport.send_reports(reports)
+            rounds = settle(round_, max_rounds)
+            someone_idle = any(report.idle for report in reports)
         idle = world.idle_drones(t) if welfare is not None else ()
         if proposals:
             for h, proposal in sorted(proposals.items()):
@@ -83,13 +95,14 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         if welfare is not None:
             welfare.record(t, idle, {d: world.flights[d].task for d in idle
                                      if d in world.flights and world.flights[d].depart == t})
-        transport.commit(Commit(t, rounds))
+        if not quiet:
+            transport.commit(Commit(t, rounds))
+            if at_rest is not None and at_rest():
+                quiet_until = world.quiet_until(t)
         if world.has_active_packages(t):
             step_times.append(planning)
-            for report in reports:
-                if report.idle:
-                    rounds_used.append(rounds)
-                    break
+            if someone_idle:
+                rounds_used.append(rounds)
         if on_tick is not None:
             on_tick(t)
     result = world.finish(horizon)

@@ -19,6 +19,7 @@ when the world dispatched a drone to it, whatever a peer's proposal said.
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import itertools
 import math
@@ -89,6 +90,7 @@ class World:
         self._by_reveal: dict[int, list[Task]] = {}
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
+        self._reveals = sorted(self._by_reveal)  # the ticks at which some package is revealed
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
         self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
         self._idle_until = -math.inf
@@ -177,6 +179,27 @@ class World:
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
         return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
+
+    def quiet_until(self, t: int) -> float:
+        """The first tick after t whose reports may differ from t's in more than their arrivals: a
+        package revealed, a drone idle again, or (after a dispatch at t) packages attempted; inf if
+        none will. The ticks before it may pass with :meth:`pass_tick`."""
+        if self._any_fresh:
+            return t + 1
+        later = bisect.bisect_right(self._reveals, t)
+        reveal = self._reveals[later] if later < len(self._reveals) else math.inf
+        return min(reveal, self._idle_until)
+
+    def pass_tick(self, t: int) -> None:
+        """Advance the clock to t without reports, before :meth:`quiet_until`: what the reports would
+        have said only of arrivals, their outcomes are resolved all the same."""
+        if t != self.t + 1:
+            raise ValueError(f"tick {t} after tick {self.t}")
+        if self._any_fresh or t >= self._idle_until or t in self._by_reveal:
+            raise ValueError(f"tick {t} has something to report")
+        self.t = t
+        if self._events and self._events[0][0] <= t:
+            self._resolve_until(t)
 
     def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
         """Each hub's drones idle at t, recomputed (a dispatch or a return changed them: only then

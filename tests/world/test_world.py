@@ -115,3 +115,39 @@ def test_travel_samples_are_common_random_numbers():
     w2.dispatch(0, 1, ((0, k.id),))
     assert w1._events == w2._events and w1._idle_from == w2._idle_from
     assert math.isfinite(w1._events[0][0])
+
+
+def test_a_tick_passes_without_reports_only_until_they_would_bring_something_new():
+    world = Episode.build(load(seed=3), trial=0).world
+    world.begin_tick(0)
+    later = sorted({k.reveal for k in world.tasks if k.reveal > 0})
+    assert world.quiet_until(0) == later[0]  # every drone idle: the next reveal
+    for t in range(1, later[0]):
+        world.pass_tick(t)
+    with pytest.raises(ValueError, match="something to report"):
+        world.pass_tick(later[0])
+    t = later[0]
+    world.begin_tick(t)
+    k = next(k for k in world.tasks if k.reveal <= t and world.visible[k.id, 0])
+    assert world.dispatch(t, 1, ((0, k.id),)) == []
+    assert world.quiet_until(t) == t + 1  # the next report names the attempt
+    with pytest.raises(ValueError, match="something to report"):
+        world.pass_tick(t + 1)
+    world.begin_tick(t + 1)
+    assert world.quiet_until(t + 1) == min(min(r for r in later if r > t + 1), world._idle_from[0])
+
+
+def test_passed_ticks_resolve_the_arrivals_reported_ticks_would():
+    def episode(passing):
+        world = Episode.build(load(seed=6, arrivals_until=0), trial=0).world  # every package revealed at 0
+        world.begin_tick(0)
+        sent = [(d, k.id) for d, k in zip(range(3), (k for k in world.tasks if world.visible[k.id, 0]))]
+        world.dispatch(0, 1, tuple(sent))
+        world.begin_tick(1)
+        until = world.quiet_until(1)
+        for t in range(2, min(until, 200)):
+            world.pass_tick(t) if passing else world.begin_tick(t)
+        assert until > 3 and world._completed  # some arrival resolved while ticks passed
+        return world._completed, world.finish(200)
+
+    assert episode(True) == episode(False)

@@ -1,0 +1,42 @@
+"""The in-process transport's quiet ticks: the ticks at which no hub could plan and the reports bring
+nothing new pass without the hubs (world/clock.py), with the whole result of the tick-by-tick loop."""
+
+import dataclasses
+
+import pytest
+
+from agents.registry import load_config as load
+from comms.local import HubsInProcess, run_episode
+from world.world import World
+
+SCHEDULE = [{"at": 7, "graph": "ring"}, {"at": 40, "graph": "gamma3"}, {"at": 90, "graph": "empty"},
+            {"at": 130, "graph": "complete", "remove": [[2, 1]]}]
+CASES = [dict(policy="ibr"), dict(policy="edd"), dict(policy="hungarian"), dict(policy="scoba"),
+         dict(policy="ibr", depots=10, drones=100), dict(policy="ibr", schedule=SCHEDULE),
+         dict(policy="hungarian", schedule=SCHEDULE, poa=True), dict(policy="ibr", poa=True, ties="random"),
+         dict(policy="edd", graph="ring", poa=True), dict(policy="ibr", graph="empty", seed=5)]
+
+
+def _as_compared(result):
+    """Everything but the measured times: which steps planned (a nonzero time) stays."""
+    fields = dataclasses.asdict(result)
+    del fields["wall_time"]
+    fields["step_times"] = [s > 0.0 for s in result.step_times]
+    return fields
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda case: "-".join(f"{k}={v}" for k, v in case.items()
+                                                                     if k != "schedule") + ("-schedule" * ("schedule" in case)))
+def test_quiet_ticks_passed_give_the_tick_by_tick_result(case, monkeypatch):
+    config = load(**case)
+    passed = []
+    pass_tick = World.pass_tick
+    monkeypatch.setattr(World, "pass_tick", lambda world, t: (passed.append(t), pass_tick(world, t))[1])
+    quick = [run_episode(config, trial) for trial in range(3)]
+    with monkeypatch.context() as m:
+        m.setattr(HubsInProcess, "at_rest", lambda transport: False)
+        slow = [run_episode(config, trial) for trial in range(3)]
+    assert [_as_compared(r) for r in quick] == [_as_compared(r) for r in slow]
+    # the fleet planner plans at every tick; the hubs are at rest at many
+    assert bool(passed) == (config.policy != "scoba")
+
