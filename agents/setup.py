@@ -7,6 +7,7 @@ schedule, policy) come from separate functions, so that a hub process never buil
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable
 
 import networkx as nx
 
@@ -68,10 +69,20 @@ def ties(config: SimulationConfig, trial: int) -> TieRule:
 
 def hub(config: SimulationConfig, trial: int, h: int, *, graph: nx.DiGraph | CommSchedule | None = None,
         policy: Policy | None = None, turns: TurnSchedule | None = None) -> Hub:
+    return hubs(config, trial, (h,), graph=graph, policy=policy, turns=turns)[h]
+
+
+def hubs(config: SimulationConfig, trial: int, which: Iterable[int] | None = None, *,
+         graph: nx.DiGraph | CommSchedule | None = None, policy: Policy | None = None,
+         turns: TurnSchedule | None = None) -> dict[int, Hub]:
+    """Hubs ``which`` (by default every hub of the graph), sharing the pieces that are the same for
+    all of them (a hub holds no state in them)."""
     graph = graph if graph is not None else config.comm_schedule()
-    return Hub(h, scenario(config), graph, policy or make_policy(config),
-               turns or schedule(config, graph, trial), config.planner, ties(config, trial), absolute_deadline(config),
-               hub_of=drone_hubs(config.drones, config.depots))
+    policy = policy or make_policy(config)
+    turns = turns or schedule(config, graph, trial)
+    tie, absolute, hub_of = ties(config, trial), absolute_deadline(config), drone_hubs(config.drones, config.depots)
+    return {h: Hub(h, scenario(config), graph, policy, turns, config.planner, tie, absolute, hub_of=hub_of)
+            for h in (which if which is not None else CommSchedule.of(graph).hubs)}
 
 
 def warm(config: SimulationConfig, h: int) -> None:

@@ -159,8 +159,7 @@ class Episode:
         # earlier by it.
         setup.scenario(self.config).travel_rows([(k.lat, k.lon, k.cell) for k in self.world.tasks],
                                                 self.config.planner)
-        return {h: setup.hub(self.config, self.trial, h, graph=self.graph, policy=self.policy, turns=self.schedule)
-                for h in self.graph.hubs}
+        return setup.hubs(self.config, self.trial, graph=self.graph, policy=self.policy, turns=self.schedule)
 
     def planner(self) -> CentralPlanner:
         return setup.planner(self.config, self.trial, policy=self.policy, turns=self.schedule)

@@ -139,7 +139,7 @@ class World:
             else:
                 outcome = ArrivalOutcome.DELIVERED
                 self._completed[task_id] = (drone, max(when, task.start))
-            arrivals.append(Arrival(drone=drone, task=task_id, time=when, outcome=outcome))
+            arrivals.append(_tuple(Arrival, (drone, task_id, when, outcome)))  # the fields in order
         return arrivals
 
     def begin_tick(self, t: int) -> list[TickReport]:
@@ -202,8 +202,8 @@ class World:
             self._resolve_until(t)
 
     def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
-        """Each hub's drones idle at t, recomputed (a dispatch or a return changed them: only then
-        does :meth:`begin_tick` ask)."""
+        """Each hub's drones idle at t, recomputed (a return changed them: only then does
+        :meth:`begin_tick` ask; a dispatch takes its drone out itself)."""
         per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
         until = math.inf
         for d, s in enumerate(self._idle_from):
@@ -269,7 +269,11 @@ class World:
             leaves, home, idle_from = trip(t, out, back, task.start)
             self.flights[drone] = Flight(task_id, t, t + out, leaves, home)
             self._idle_from[drone] = idle_from
-            self._idle_until = -math.inf
+            if t == self.t and t < self._idle_until:  # the idle drones known for this tick on: less this one
+                self._idle[hub - 1] = tuple(d for d in self._idle[hub - 1] if d != drone)
+                self._idle_until = min(self._idle_until, idle_from)
+            else:
+                self._idle_until = -math.inf
             self.dispatches += 1
             self._attempted[hub - 1][task_id] = t
             self._fresh[hub - 1].append(task_id)

@@ -151,3 +151,22 @@ def test_passed_ticks_resolve_the_arrivals_reported_ticks_would():
         return world._completed, world.finish(200)
 
     assert episode(True) == episode(False)
+
+
+@pytest.mark.parametrize("policy", ["ibr", "hungarian"])
+def test_the_reports_name_exactly_the_drones_idle_at_their_hub(policy, monkeypatch):
+    """The idle drones a report names are kept across ticks and dispatches: always those idle now."""
+    begin_tick = World.begin_tick
+    checked = []
+
+    def checking(world, t):
+        reports = begin_tick(world, t)
+        idle = world.idle_drones(t)
+        assert [r.idle for r in reports] == [tuple(d for d in idle if world.hub_of[d] == h)
+                                             for h in range(1, world.n_hubs + 1)]
+        checked.append(t)
+        return reports
+
+    monkeypatch.setattr(World, "begin_tick", checking)
+    result = run_episode(load(policy=policy, seed=8), 0)
+    assert result.dispatches > 20 and len(checked) > 50
