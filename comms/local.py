@@ -103,9 +103,10 @@ class HubsInProcess:
             hub.on_commit(commit)
 
     def at_rest(self) -> bool:
-        """Whether no hub could plan at this tick: each is then at rest at any later tick whose report
-        brings nothing new (:meth:`agents.hub.Hub.at_rest`), and such ticks may pass without the hubs
-        (:func:`world.clock.run_world`). A transport that reads every report must not say so."""
+        """Whether no hub can plan at this tick (its reports sent): its proposals are empty, and each
+        hub is at rest at any later tick whose report brings nothing new (:meth:`agents.hub.Hub.at_rest`),
+        so such ticks may pass without the hubs (:func:`world.clock.run_world`). A transport that reads
+        every report must not say so."""
         return not self._planning
 
 

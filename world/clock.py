@@ -50,10 +50,10 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
               comm: CommSchedule | None = None, at_rest: Callable[[], bool] | None = None) -> EpisodeResult:
     """The episode; with ``welfare``, each step's dispatched welfare and its optimum are recorded too;
     with ``comm``, gamma of the graph in force at each tick. With ``at_rest``, the transport's word,
-    after a tick's rounds, that no hub could plan at it and none would take a later report that brings
-    nothing new (:meth:`agents.hub.Hub.at_rest`): the ticks until the world's reports bring something
-    new (:meth:`World.quiet_until`) then pass without the transport, each one round with no proposal,
-    as they would have gone through it."""
+    once it has the tick's reports, that no hub can plan at it and none would take a later report that
+    brings nothing new (:meth:`agents.hub.Hub.at_rest`): the tick takes one round with no proposal
+    without asking for it, and the ticks until the world's reports bring something new
+    (:meth:`World.quiet_until`) pass without the transport, as they would have gone through it."""
     step_times: list[float] = []
     gammas = comm.gammas(horizon) if comm is not None else []
     rounds_used: list[int] = []
@@ -85,7 +85,8 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
         else:
             reports = world.begin_tick(t)
             transport.send_reports(reports)
-            rounds = settle(round_, max_rounds)
+            resting = at_rest is not None and at_rest()
+            rounds = 1 if resting else settle(round_, max_rounds)  # resting: every proposal would be empty
             someone_idle = any(report.idle for report in reports)
         idle = world.idle_drones(t) if welfare is not None else ()
         if proposals:
@@ -97,7 +98,7 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
                                      if d in world.flights and world.flights[d].depart == t})
         if not quiet:
             transport.commit(Commit(t, rounds))
-            if at_rest is not None and at_rest():
+            if resting:
                 quiet_until = world.quiet_until(t)
         if world.has_active_packages(t):
             step_times.append(planning)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import bisect
 import heapq
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -101,14 +100,14 @@ class World:
         self.wasted_trips = self.too_late_arrivals = self.dispatches = self.rejected = 0
         self.t = -1
         n_hubs = scenario.n_hubs
+        self._hub_indices = range(n_hubs)
         self._comm = comm
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
         self._any_fresh = False
-        self._seen_by = [tuple(itertools.compress(range(n_hubs), row)) for row in self._visible]  # hub indices
         # per period, per hub index: the hub indices whose dispatches it learns of (:meth:`_told`)
         starts = [p.start for p in comm.periods] if comm is not None else [0]
-        self._told_in = [[tuple(sorted(g - 1 for g in self._told(h, start))) for h in range(1, n_hubs + 1)]
+        self._told_in = [[frozenset(g - 1 for g in self._told(h, start)) for h in range(1, n_hubs + 1)]
                          for start in starts]
 
     @property
@@ -153,7 +152,7 @@ class World:
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
         idle = self._idle_by_hub(t) if t >= self._idle_until else self._idle
-        hubs = range(self.scenario.n_hubs)
+        hubs = self._hub_indices
         # every tick makes H reports: with tuple.__new__ and the fields in order (t, hub, new_tasks, arrivals,
         # idle, absent, attempted), a third of the cost of the named tuple's own constructor
         if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
@@ -161,9 +160,11 @@ class World:
         seen: list[tuple[Task, ...]] = [()] * len(hubs)
         if new:
             per_hub: list[list[Task]] = [[] for _ in hubs]
-            for k in new:
-                for h in self._seen_by[k.id]:
-                    per_hub[h].append(k)
+            visible = self._visible
+            for k in new:  # each package once in an episode: its row read here, not made into hub lists before
+                for h, sensed in enumerate(visible[k.id]):
+                    if sensed:
+                        per_hub[h].append(k)
             seen = [tuple(tasks) for tasks in per_hub]
         landed: list[tuple[Arrival, ...]] = [()] * len(hubs)
         if arrivals:
@@ -175,7 +176,8 @@ class World:
         if self._any_fresh:
             fresh = self._fresh
             told = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
-            attempted = [tuple(sorted([k for g in told[h] if fresh[g] for k in fresh[g]])) for h in hubs]
+            dispatching = [g for g in hubs if fresh[g]]
+            attempted = [tuple(sorted([k for g in dispatching if g in told[h] for k in fresh[g]])) for h in hubs]
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
         return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
