@@ -25,8 +25,11 @@ def _as_compared(result):
     return fields
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda case: "-".join(f"{k}={v}" for k, v in case.items()
-                                                                     if k != "schedule") + ("-schedule" * ("schedule" in case)))
+def _name(case):
+    return "-".join("schedule" if k == "schedule" else f"{k}={v}" for k, v in case.items())
+
+
+@pytest.mark.parametrize("case", CASES, ids=_name)
 def test_quiet_ticks_passed_give_the_tick_by_tick_result(case, monkeypatch):
     config = load(**case)
     passed = []
