@@ -92,7 +92,8 @@ class World:
         self._reveals = sorted(self._by_reveal)  # the ticks at which some package is revealed
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
         self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
-        self._idle_until = -math.inf
+        self._idle_until = -math.inf  # -inf: not known
+        self._away: list[tuple[int, int]] = []  # (idle from, drone) of the drones not in _idle, soonest first
         self.flights: dict[int, Flight] = {}  # each drone's last flight
         self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
         self._completed: dict[int, tuple[int, float]] = {}
@@ -105,10 +106,14 @@ class World:
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
         self._any_fresh = False
-        # per period, per hub index: the hub indices whose dispatches it learns of (:meth:`_told`)
+        # per period: the distinct sets of hub indices whose dispatches a hub learns of (:meth:`_told`),
+        # and each hub's among them (under the complete graph one set for every hub: its attempts named once)
         starts = [p.start for p in comm.periods] if comm is not None else [0]
-        self._told_in = [[frozenset(g - 1 for g in self._told(h, start)) for h in range(1, n_hubs + 1)]
-                         for start in starts]
+        self._told_in: list[tuple[list[frozenset[int]], list[int]]] = []
+        for start in starts:
+            told = [frozenset(g - 1 for g in self._told(h, start)) for h in range(1, n_hubs + 1)]
+            distinct = list(dict.fromkeys(told))
+            self._told_in.append((distinct, [distinct.index(s) for s in told]))
 
     @property
     def n_hubs(self) -> int:
@@ -151,7 +156,7 @@ class World:
         new = self._by_reveal.get(t, ())
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
-        idle = self._idle_by_hub(t) if t >= self._idle_until else self._idle
+        idle = self._idle_at(t) if t >= self._idle_until else self._idle
         hubs = self._hub_indices
         # every tick makes H reports: with tuple.__new__ and the fields in order (t, hub, new_tasks, arrivals,
         # idle, absent, attempted), a third of the cost of the named tuple's own constructor
@@ -175,9 +180,10 @@ class World:
         attempted: list[tuple[int, ...]] = [()] * len(hubs)
         if self._any_fresh:
             fresh = self._fresh
-            told = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
+            told, which = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
             dispatching = [g for g in hubs if fresh[g]]
-            attempted = [tuple(sorted([k for g in dispatching if g in told[h] for k in fresh[g]])) for h in hubs]
+            names = [tuple(sorted([k for g in dispatching if g in hubs_told for k in fresh[g]])) for hubs_told in told]
+            attempted = [names[i] for i in which]
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
         return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
@@ -203,18 +209,26 @@ class World:
         if self._events and self._events[0][0] <= t:
             self._resolve_until(t)
 
-    def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
-        """Each hub's drones idle at t, recomputed (a return changed them: only then does
-        :meth:`begin_tick` ask; a dispatch takes its drone out itself)."""
-        per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
-        until = math.inf
-        for d, s in enumerate(self._idle_from):
-            if s <= t:
-                per_hub[self.hub_of[d] - 1].append(d)
-            elif s < until:
-                until = s
-        self._idle = [tuple(drones) for drones in per_hub]
-        self._idle_until = until
+    def _idle_at(self, t: int) -> list[tuple[int, ...]]:
+        """Each hub's drones idle at t: those back by t join them (only then does :meth:`begin_tick`
+        ask; a dispatch takes its drone out itself), or all of them made anew when not known."""
+        away = self._away
+        if self._idle_until == -math.inf:
+            per_hub: list[list[int]] = [[] for _ in self._hub_indices]
+            away.clear()
+            for d, s in enumerate(self._idle_from):
+                if s <= t:
+                    per_hub[self.hub_of[d] - 1].append(d)
+                else:
+                    away.append((s, d))
+            heapq.heapify(away)
+            self._idle = [tuple(drones) for drones in per_hub]
+        else:
+            while away and away[0][0] <= t:
+                d = heapq.heappop(away)[1]
+                h = self.hub_of[d] - 1
+                self._idle[h] = tuple(sorted(self._idle[h] + (d,)))
+        self._idle_until = away[0][0] if away else math.inf
         return self._idle
 
     def attempted_known(self, hub: int) -> tuple[int, ...]:
@@ -271,8 +285,9 @@ class World:
             leaves, home, idle_from = trip(t, out, back, task.start)
             self.flights[drone] = Flight(task_id, t, t + out, leaves, home)
             self._idle_from[drone] = idle_from
-            if t == self.t and t < self._idle_until:  # the idle drones known for this tick on: less this one
+            if t < self._idle_until:  # no drone is back between the idle drones known and t: one fewer
                 self._idle[hub - 1] = tuple(d for d in self._idle[hub - 1] if d != drone)
+                heapq.heappush(self._away, (idle_from, drone))
                 self._idle_until = min(self._idle_until, idle_from)
             else:
                 self._idle_until = -math.inf

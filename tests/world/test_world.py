@@ -170,3 +170,16 @@ def test_the_reports_name_exactly_the_drones_idle_at_their_hub(policy, monkeypat
     monkeypatch.setattr(World, "begin_tick", checking)
     result = run_episode(load(policy=policy, seed=8), 0)
     assert result.dispatches > 20 and len(checked) > 50
+
+
+def test_a_dispatch_for_another_tick_than_the_clocks_leaves_the_reported_idle_drones_exact():
+    world = Episode.build(load(seed=2), trial=0).world
+    world.begin_tick(0)
+    first, second = [k for k in world.tasks if k.reveal == 0 and world.visible[k.id, 0]][:2]
+    assert world.dispatch(0, 1, ((0, first.id),)) == []
+    back = world._idle_from[0]
+    world.begin_tick(1)
+    assert world.dispatch(back, 1, ((0, second.id),)) == []  # drone 0 away at the clock's tick, idle at back
+    for t in range(2, world._idle_from[0] + 2):
+        idle = world.idle_drones(t)
+        assert world.begin_tick(t)[0].idle == tuple(d for d in idle if world.hub_of[d] == 1)
