@@ -19,8 +19,8 @@ when the world dispatched a drone to it, whatever a peer's proposal said.
 
 from __future__ import annotations
 
+import bisect
 import heapq
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -89,9 +89,11 @@ class World:
         self._by_reveal: dict[int, list[Task]] = {}
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
+        self._reveals = sorted(self._by_reveal)  # the ticks at which some package is revealed
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
         self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
-        self._idle_until = -math.inf
+        self._idle_until = -math.inf  # -inf: not known
+        self._away: list[tuple[int, int]] = []  # (idle from, drone) of the drones not in _idle, soonest first
         self.flights: dict[int, Flight] = {}  # each drone's last flight
         self._events: list[tuple[float, int, int]] = []  # (arrival time, drone, task)
         self._completed: dict[int, tuple[int, float]] = {}
@@ -99,15 +101,19 @@ class World:
         self.wasted_trips = self.too_late_arrivals = self.dispatches = self.rejected = 0
         self.t = -1
         n_hubs = scenario.n_hubs
+        self._hub_indices = range(n_hubs)
         self._comm = comm
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
         self._any_fresh = False
-        self._seen_by = [tuple(itertools.compress(range(n_hubs), row)) for row in self._visible]  # hub indices
-        # per period, per hub index: the hub indices whose dispatches it learns of (:meth:`_told`)
+        # per period: the distinct sets of hub indices whose dispatches a hub learns of (:meth:`_told`),
+        # and each hub's among them (under the complete graph one set for every hub: its attempts named once)
         starts = [p.start for p in comm.periods] if comm is not None else [0]
-        self._told_in = [[tuple(sorted(g - 1 for g in self._told(h, start))) for h in range(1, n_hubs + 1)]
-                         for start in starts]
+        self._told_in: list[tuple[list[frozenset[int]], list[int]]] = []
+        for start in starts:
+            told = [frozenset(g - 1 for g in self._told(h, start)) for h in range(1, n_hubs + 1)]
+            distinct = list(dict.fromkeys(told))
+            self._told_in.append((distinct, [distinct.index(s) for s in told]))
 
     @property
     def n_hubs(self) -> int:
@@ -137,7 +143,7 @@ class World:
             else:
                 outcome = ArrivalOutcome.DELIVERED
                 self._completed[task_id] = (drone, max(when, task.start))
-            arrivals.append(Arrival(drone=drone, task=task_id, time=when, outcome=outcome))
+            arrivals.append(_tuple(Arrival, (drone, task_id, when, outcome)))  # the fields in order
         return arrivals
 
     def begin_tick(self, t: int) -> list[TickReport]:
@@ -150,8 +156,8 @@ class World:
         new = self._by_reveal.get(t, ())
         for k in new:
             heapq.heappush(self._open, (k.deadline, k.id))
-        idle = self._idle_by_hub(t) if t >= self._idle_until else self._idle
-        hubs = range(self.scenario.n_hubs)
+        idle = self._idle_at(t) if t >= self._idle_until else self._idle
+        hubs = self._hub_indices
         # every tick makes H reports: with tuple.__new__ and the fields in order (t, hub, new_tasks, arrivals,
         # idle, absent, attempted), a third of the cost of the named tuple's own constructor
         if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
@@ -159,9 +165,11 @@ class World:
         seen: list[tuple[Task, ...]] = [()] * len(hubs)
         if new:
             per_hub: list[list[Task]] = [[] for _ in hubs]
-            for k in new:
-                for h in self._seen_by[k.id]:
-                    per_hub[h].append(k)
+            visible = self._visible
+            for k in new:  # each package once in an episode: its row read here, not made into hub lists before
+                for h, sensed in enumerate(visible[k.id]):
+                    if sensed:
+                        per_hub[h].append(k)
             seen = [tuple(tasks) for tasks in per_hub]
         landed: list[tuple[Arrival, ...]] = [()] * len(hubs)
         if arrivals:
@@ -172,24 +180,55 @@ class World:
         attempted: list[tuple[int, ...]] = [()] * len(hubs)
         if self._any_fresh:
             fresh = self._fresh
-            told = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
-            attempted = [tuple(sorted([k for g in told[h] if fresh[g] for k in fresh[g]])) for h in hubs]
+            told, which = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
+            dispatching = [g for g in hubs if fresh[g]]
+            names = [tuple(sorted([k for g in dispatching if g in hubs_told for k in fresh[g]])) for hubs_told in told]
+            attempted = [names[i] for i in which]
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
         return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
 
-    def _idle_by_hub(self, t: int) -> list[tuple[int, ...]]:
-        """Each hub's drones idle at t, recomputed (a dispatch or a return changed them: only then
-        does :meth:`begin_tick` ask)."""
-        per_hub: list[list[int]] = [[] for _ in range(self.n_hubs)]
-        until = math.inf
-        for d, s in enumerate(self._idle_from):
-            if s <= t:
-                per_hub[self.hub_of[d] - 1].append(d)
-            elif s < until:
-                until = s
-        self._idle = [tuple(drones) for drones in per_hub]
-        self._idle_until = until
+    def quiet_until(self, t: int) -> float:
+        """The first tick after t whose reports may differ from t's in more than their arrivals: a
+        package revealed, a drone idle again, or (after a dispatch at t) packages attempted; inf if
+        none will. The ticks before it may pass with :meth:`pass_tick`."""
+        if self._any_fresh:
+            return t + 1
+        later = bisect.bisect_right(self._reveals, t)
+        reveal = self._reveals[later] if later < len(self._reveals) else math.inf
+        return min(reveal, self._idle_until)
+
+    def pass_tick(self, t: int) -> None:
+        """Advance the clock to t without reports, before :meth:`quiet_until`: what the reports would
+        have said only of arrivals, their outcomes are resolved all the same."""
+        if t != self.t + 1:
+            raise ValueError(f"tick {t} after tick {self.t}")
+        if self._any_fresh or t >= self._idle_until or t in self._by_reveal:
+            raise ValueError(f"tick {t} has something to report")
+        self.t = t
+        if self._events and self._events[0][0] <= t:
+            self._resolve_until(t)
+
+    def _idle_at(self, t: int) -> list[tuple[int, ...]]:
+        """Each hub's drones idle at t: those back by t join them (only then does :meth:`begin_tick`
+        ask; a dispatch takes its drone out itself), or all of them made anew when not known."""
+        away = self._away
+        if self._idle_until == -math.inf:
+            per_hub: list[list[int]] = [[] for _ in self._hub_indices]
+            away.clear()
+            for d, s in enumerate(self._idle_from):
+                if s <= t:
+                    per_hub[self.hub_of[d] - 1].append(d)
+                else:
+                    away.append((s, d))
+            heapq.heapify(away)
+            self._idle = [tuple(drones) for drones in per_hub]
+        else:
+            while away and away[0][0] <= t:
+                d = heapq.heappop(away)[1]
+                h = self.hub_of[d] - 1
+                self._idle[h] = tuple(sorted(self._idle[h] + (d,)))
+        self._idle_until = away[0][0] if away else math.inf
         return self._idle
 
     def attempted_known(self, hub: int) -> tuple[int, ...]:
@@ -246,7 +285,12 @@ class World:
             leaves, home, idle_from = trip(t, out, back, task.start)
             self.flights[drone] = Flight(task_id, t, t + out, leaves, home)
             self._idle_from[drone] = idle_from
-            self._idle_until = -math.inf
+            if t < self._idle_until:  # no drone is back between the idle drones known and t: one fewer
+                self._idle[hub - 1] = tuple(d for d in self._idle[hub - 1] if d != drone)
+                heapq.heappush(self._away, (idle_from, drone))
+                self._idle_until = min(self._idle_until, idle_from)
+            else:
+                self._idle_until = -math.inf
             self.dispatches += 1
             self._attempted[hub - 1][task_id] = t
             self._fresh[hub - 1].append(task_id)
