@@ -8,6 +8,9 @@ on the bus itself, as the watcher role (``comms.bus.live``): each router's port 
 admin space (asked over the router's local Unix socket), each role's start from its liveliness token,
 the world's progress from its commits and the results from the results it publishes; it reads no
 child's output (their diagnostics go to their logs).
+The routers start as commands of their own (they import little, and the others wait for their
+ports); every other role here is forked from the role server (``comms.bus.spawn``), which imports what
+the roles import while the routers start; a role run elsewhere (``hosts``) is a command.
 Every process is stopped at the end, on failure and on Ctrl-C (children run in their own session,
 so the terminal's Ctrl-C reaches only this process, which then stops them in order: the recorder
 last before the router, so that it can finish its file).
@@ -44,6 +47,7 @@ from comms.bus import acl, wire
 from comms.bus.live import LiveView, Watcher
 from comms.bus.private import private_dir, private_write
 from comms.bus.router import locators
+from comms.bus.spawn import Forked, serve
 from comms.bus.tls import UNIX_SOCKET, TlsFiles, make_run_pki
 from comms.bus.wire import Keys
 from comms.faults.injector import FaultInjector
@@ -65,7 +69,7 @@ class DeployError(RuntimeError):
 @dataclass(frozen=True)
 class Process:
     role: str
-    popen: subprocess.Popen
+    popen: subprocess.Popen | Forked
     log: Path
 
     def tail(self) -> str:
@@ -144,18 +148,23 @@ class Deployment:
         return 1 + self.hubs.index(hub) * self.sites // len(self.hubs)
 
     def spawn(self, role: str, args: list[str], name: str | None = None) -> Process:
-        """Start ``python -m comms.cli ARGS`` where ``role`` runs, as process ``name`` (default: the
-        role), its diagnostics (stderr) to ``<name>.log``; what it prints on stdout is for whoever runs
-        a role by hand, and on the bus here."""
+        """Start ``mrta ARGS`` where ``role`` runs, as process ``name`` (default: the role), its
+        diagnostics (stderr) to ``<name>.log``; what it prints on stdout is for whoever runs a role by
+        hand, and on the bus here. A router, or a role elsewhere, is the command ``python -m comms.cli
+        ARGS``; any other role is forked from the role server."""
         name = name or role
         self.commands.setdefault(name, args)
         log = self.folder / f"{name}.log"
-        with open(log, "ab") as out:  # the child holds its own copy of the descriptor
-            popen = subprocess.Popen(
-                [*self.hosts.prefix.get(role, []), sys.executable, "-m", "comms.cli", *args],
-                stdout=subprocess.DEVNULL, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            )
+        popen: subprocess.Popen | Forked
+        if role in self.hosts.prefix or role in self.routers:
+            with open(log, "ab") as out:  # the child holds its own copy of the descriptor
+                popen = subprocess.Popen(
+                    [*self.hosts.prefix.get(role, []), sys.executable, "-m", "comms.cli", *args],
+                    stdout=subprocess.DEVNULL, stderr=out, stdin=subprocess.DEVNULL, start_new_session=True,
+                    env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                )
+        else:
+            popen = Forked(args, log)
         proc = self.processes[name] = Process(name, popen, log)
         return proc
 
@@ -216,6 +225,7 @@ class Deployment:
             time.sleep(0.02)
 
     def start(self) -> None:
+        serve()
         private_dir(self.folder)
         self.sockets = Path(tempfile.mkdtemp(prefix="mrta-"))  # mode 0700: the owner's only
         names = acl.roles(self.hubs, planner=self.planner)
@@ -264,8 +274,9 @@ class Deployment:
                          if role != acl.WATCHER})
 
     def results(self, on_progress=None) -> list[wire.ResultsMsg]:
-        """Wait for the world to finish; its results, one per trial, as the watcher heard them. Each
-        tick's commit is progress (``on_progress(trial, t)``) and moves the fault plan on."""
+        """The world's results, one per trial, as the watcher heard them, as soon as it heard the last
+        one (a world that exits first fails the run, after a grace for results still on their way).
+        Each tick's commit is progress (``on_progress(trial, t)``) and moves the fault plan on."""
         assert self.watcher is not None
         world = self.processes[acl.WORLD]
         results: dict[int, wire.ResultsMsg] = {}
@@ -279,18 +290,20 @@ class Deployment:
             except queue.Empty:
                 if code is None and (code := world.popen.poll()) is not None:
                     until = time.monotonic() + (RESULTS_GRACE if code == 0 else 0.0)
-                if code is not None and (len(results) == self.config.trials or time.monotonic() > until):
+                if code is not None and time.monotonic() > until:
                     break
                 continue
             if isinstance(msg, wire.ResultsMsg):
                 results.setdefault(msg.trial, msg)
+                if len(results) == self.config.trials:
+                    break  # the run's record is complete: stop() ends the world with the other roles
             elif isinstance(msg, wire.CommitMsg) and msg.trial * self.config.horizon + msg.t > done:
                 done = msg.trial * self.config.horizon + msg.t
                 if self.injector is not None:
                     self.injector.after_tick(done)
                 if on_progress is not None:
                     on_progress(msg.trial, msg.t)
-        if code != 0 or len(results) != self.config.trials:
+        if len(results) != self.config.trials:
             raise DeployError(f"the world exited with status {code} after {len(results)} of {self.config.trials} "
                               f"trial(s) (see {world.log}): {world.tail()}")
         return [results[trial] for trial in sorted(results)]

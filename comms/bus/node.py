@@ -42,6 +42,7 @@ class Node:
         self.rejected: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._last_put = -LINGER  # monotonic time of the last put
+        self._stop = stop
         if spare is not None:
             self._wait_release(spare, stop or threading.Event())
 
@@ -103,8 +104,12 @@ class Node:
 
     def close(self) -> None:
         # Closing a session drops what still sits in its transmission queue (seen with a burst of
-        # large messages just before close): give the last puts time to leave.
-        time.sleep(max(0.0, self._last_put + LINGER - time.monotonic()))
+        # large messages just before close): give the last puts time to leave, unless told to stop
+        linger = max(0.0, self._last_put + LINGER - time.monotonic())
+        if self._stop is not None:
+            self._stop.wait(linger)
+        else:
+            time.sleep(linger)
         if self.rejected:
             print(f"{self.role}: rejected {sum(self.rejected.values())} message(s): {dict(self.rejected)}",
                   file=sys.stderr, flush=True)

@@ -4,10 +4,12 @@ results as in-process, ACLs enforced by the router, and a complete MCAP record.
 Every test bounds its time, and the Deployment context stops every process even when a test fails."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -149,6 +151,7 @@ def test_ctrl_c_stops_every_process(tmp_path):
         while not list(tmp_path.glob("*/world.log")) and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(2.0)
+        assert len(_writing_logs_of(next(tmp_path.glob("*/")))) >= 7  # the check sees the roles: router, world, ...
         proc.send_signal(signal.SIGINT)
         proc.wait(30)
     finally:
@@ -157,6 +160,19 @@ def test_ctrl_c_stops_every_process(tmp_path):
     run_dir = next(tmp_path.glob("*/"))
     leftover = subprocess.run(["pgrep", "-f", run_dir.name], capture_output=True, text=True).stdout.split()
     assert leftover == [] and proc.returncode != 0
+    assert _writing_logs_of(run_dir) == []  # a role forked from the role server has no run id in its command
+
+
+def _writing_logs_of(run_dir):
+    """The processes whose stderr is one of the run's logs (every role's is)."""
+    pids = []
+    for fd in Path("/proc").glob("[0-9]*/fd/2"):
+        try:
+            if Path(os.readlink(fd)).parent == run_dir:
+                pids.append(fd.parts[2])
+        except OSError:  # gone meanwhile, or not ours to read
+            pass
+    return pids
     mcap = tmp_path / f"{run_dir.name}.mcap"
     with open(mcap, "rb") as f:  # the recorder finished its file (how much it holds depends on the load)
         assert make_reader(f).get_summary() is not None
