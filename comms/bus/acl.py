@@ -5,8 +5,9 @@ role may publish (ingress ``put``) and hear (egress ``put``) is exactly what the
 sensing model allow:
 
 - hub h publishes only under ``P/hub/h/``; it hears its own tick reports (its packages and its own
-  drones' outcomes), the world's round and commit messages, the fleet planner's answers to it, and the
-  status and proposals of the hubs it observes (edges (h, j)), nobody else's;
+  drones' outcomes, and the previous tick's commit: the commit itself would be one more message per
+  hub and tick, read by no turn), the world's round messages, the fleet planner's answers to it, and
+  the status and proposals of the hubs it observes (edges (h, j)), nobody else's;
 - the world publishes under ``P/world/`` and hears every hub's status and proposals;
 - the planner (only for a global-view policy) publishes under ``P/planner/`` and hears what hubs sense;
 - the recorder hears everything and publishes nothing;
@@ -172,7 +173,7 @@ def access_control(graph: nx.DiGraph | CommSchedule, keys: Keys, *, planner: boo
         role = hub_role(h)
         publishes(role, [key(h, k) for k in _periods(comm) for key in (keys.status_in, keys.proposal_in)]
                   + ([keys.sensed(h)] if planner else []))
-        hears(role, [keys.start, keys.tick(h), keys.round, keys.commit]
+        hears(role, [keys.start, keys.tick(h), keys.round]
               + ([keys.plan(h)] if planner else [])
               + [key(g, k) for k in _periods(comm) for key in (keys.status_in, keys.proposal_in)
                  for g in sorted(comm.observed(h, k or 0))])

@@ -1,9 +1,9 @@
 """``mrta hub``: one hub as a process on Zenoh, a thin shell around :class:`agents.hub.Hub`.
 
-It hears only what the router lets its credentials hear (its own tick reports, the world's round and
-commit messages, the observed hubs' status and proposals), feeds the messages to the same ``Hub``
-the in-process runner uses, and takes its turn as soon as :meth:`Hub.ready` says everything that turn
-reads has arrived. All messages are handled on the one subscriber thread, in arrival order. Under a
+It hears only what the router lets its credentials hear (its own tick reports, each with the previous
+tick's commit, the world's round messages, the observed hubs' status and proposals), feeds the
+messages to the same ``Hub`` the in-process runner uses, and takes its turn as soon as
+:meth:`Hub.ready` says everything that turn reads has arrived. All messages are handled on the one subscriber thread, in arrival order. Under a
 graph schedule it publishes on the keys of the tick's period, and the router lets it hear what the
 graph in force allows. Messages it may not read yet (of the next trial, or a peer's ahead of a
 restarted hub's first report) are held, a few per key, and read when they may be.
@@ -26,7 +26,7 @@ from world.config import SimulationConfig
 
 EARLY_PER_KEY = 8
 """Messages held per key until the hub may read them (its trial started, its first report arrived);
-one that may be read then is at most a round-1 proposal or a status per peer, a start, a commit."""
+one that may be read then is at most a round-1 proposal or a status per peer, a start."""
 
 
 class HubNode:
@@ -123,10 +123,6 @@ class HubNode:
                 self._repeat(hub)
                 return
             self.round = max(self.round, msg.round)
-        elif isinstance(msg, wire.CommitMsg):
-            if msg.t > hub.committed:
-                hub.on_commit(msg.core())
-            return
         elif isinstance(msg, wire.PlanMsg):
             if msg.t == hub.t:
                 p = hub.adopt(msg.t, msg.choices)

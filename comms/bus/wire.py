@@ -18,7 +18,7 @@ key                             publisher          who may hear it (router ACL)
 ``P/world/start``               world              everyone
 ``P/world/tick/<h>``            world              hub h (its packages, its drones' outcomes)
 ``P/world/round``               world              every hub
-``P/world/commit``              world              every hub, the planner
+``P/world/commit``              world              the planner, ``mrta run`` (hubs: see below)
 ``P/world/results``             world              the recorder (and ``mrta run``)
 ``P/world/info``                world              the recorder (configuration, hubs, graph)
 ``P/world/viz/{hubs,map}``      world              the recorder, ``mrta run --live`` (GeoJSON)
@@ -30,7 +30,7 @@ key                             publisher          who may hear it (router ACL)
 ``P/alive/<role>``              liveliness tokens  the world, ``mrta run``
 ==============================  =================  ===========================================
 
-The recorder hears everything and publishes nothing.
+The recorder hears everything and publishes nothing. A hub reads a tick's commit in its next report.
 
 Under a graph schedule (:mod:`world.comm_schedule`) a hub's status and proposals of a tick travel on
 its period's keys, ``P/hub/p<k>/<h>/status`` and ``P/hub/p<k>/<h>/proposal``: the router's rules for

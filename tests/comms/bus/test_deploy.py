@@ -69,7 +69,8 @@ def test_a_hub_hears_only_what_its_acl_allows(recorded):
     keys = [k for k, _ in recorded["heard"]]
     assert keys, "the spy heard nothing at all"
     # ring over 5 hubs: hub 1 observes 2 and 5
-    allowed = {d.keys.start, d.keys.round, d.keys.commit, d.keys.tick(1)} | {
+    # no commit: a hub reads it in its next report
+    allowed = {d.keys.start, d.keys.round, d.keys.tick(1)} | {
         f(g) for g in (2, 5) for f in (d.keys.status, d.keys.proposal)}
     assert set(keys) <= allowed
     assert any(k == d.keys.proposal(2) for k in keys) and any(k == d.keys.tick(1) for k in keys)

@@ -228,7 +228,7 @@ def test_two_sites_each_router_enforces_the_acl(network, tmp_path):
     _equals_simulate(config, results)
     assert audit(read(d.mcap)).ok  # the recorded ACL is the graph's, with the link to site 2's router
     # ring over 5 hubs: hub 1 observes 2 (site 1) and 5 (site 2); Hungarian sends no round messages
-    allowed = {d.keys.start, d.keys.commit, d.keys.tick(1)} | {
+    allowed = {d.keys.start, d.keys.tick(1)} | {
         f(g) for g in (2, 5) for f in (d.keys.status, d.keys.proposal)}
     for host, keys in heard.items():
         assert keys == allowed, host

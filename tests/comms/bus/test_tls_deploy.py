@@ -91,7 +91,7 @@ def test_a_run_over_tls_equals_simulate_and_its_link_shows_nothing(tmp_path, sec
     assert results[0].outcomes == run_episode(config, 0).outcomes
     assert audit(read(d.mcap)).ok  # the recorded ACL (with certificate names) is the graph's
     # ring: hub 1 observes 2 and 5; Hungarian decides in one round, so the world sends no round message
-    allowed = {d.keys.start, d.keys.commit, d.keys.tick(1)} | {
+    allowed = {d.keys.start, d.keys.tick(1)} | {
         f(g) for g in (2, 5) for f in (d.keys.status, d.keys.proposal)}
     assert set(heard) == allowed  # the spy heard its share, through the relay
     captured = bytes(relays[0].seen)

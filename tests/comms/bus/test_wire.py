@@ -239,6 +239,7 @@ def test_acl_follows_the_graph():
              for k in r["key_exprs"]}
     assert keys.proposal(3) in hears and keys.proposal(2) not in hears and keys.status(2) not in hears
     assert keys.tick(1) in hears and keys.tick(2) not in hears
+    assert keys.round in hears and keys.commit not in hears  # the commit comes with the next report
     publishes = {k for r in _rules_for(acl, "hub1") if r.get("flows") == ["ingress"] and "put" in r["messages"]
                  for k in r["key_exprs"]}
     assert publishes == {keys.status(1), keys.proposal(1)}
