@@ -42,7 +42,8 @@ class Forked:
         self._process = _CONTEXT.Process(target=_role, args=(args, str(log), dict(os.environ)),
                                          name=args[0], daemon=True)
         self._process.start()
-        self.pid = self._process.pid
+        assert self._process.pid is not None  # started
+        self.pid: int = self._process.pid
 
     def poll(self) -> int | None:
         return self._process.exitcode
