@@ -3,10 +3,11 @@
 It hears only what the router lets its credentials hear (its own tick reports, each with the previous
 tick's commit, the world's round messages, the observed hubs' status and proposals), feeds the
 messages to the same ``Hub`` the in-process runner uses, and takes its turn as soon as
-:meth:`Hub.ready` says everything that turn reads has arrived. All messages are handled on the one subscriber thread, in arrival order. Under a
-graph schedule it publishes on the keys of the tick's period, and the router lets it hear what the
-graph in force allows. Messages it may not read yet (of the next trial, or a peer's ahead of a
-restarted hub's first report) are held, a few per key, and read when they may be.
+:meth:`Hub.ready` says everything that turn reads has arrived. All messages are handled on the one
+subscriber thread, in arrival order. Under a graph schedule it publishes on the keys of the tick's
+period, and the router lets it hear what the graph in force allows. Messages it may not read yet (of
+the next trial, or a peer's ahead of a restarted hub's first report) are held, a few per key, and
+read when they may be.
 """
 
 from __future__ import annotations

@@ -162,6 +162,9 @@ def test_ctrl_c_stops_every_process(tmp_path):
     leftover = subprocess.run(["pgrep", "-f", run_dir.name], capture_output=True, text=True).stdout.split()
     assert leftover == [] and proc.returncode != 0
     assert _writing_logs_of(run_dir) == []  # a role forked from the role server has no run id in its command
+    mcap = tmp_path / f"{run_dir.name}.mcap"
+    with open(mcap, "rb") as f:  # the recorder finished its file (how much it holds depends on the load)
+        assert make_reader(f).get_summary() is not None
 
 
 def _writing_logs_of(run_dir):
@@ -174,6 +177,3 @@ def _writing_logs_of(run_dir):
         except OSError:  # gone meanwhile, or not ours to read
             pass
     return pids
-    mcap = tmp_path / f"{run_dir.name}.mcap"
-    with open(mcap, "rb") as f:  # the recorder finished its file (how much it holds depends on the load)
-        assert make_reader(f).get_summary() is not None
