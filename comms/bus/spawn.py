@@ -25,13 +25,13 @@ from pathlib import Path
 ROLE_MODULES = ["comms.cli.roles", "comms.bus.session", "comms.bus.world_node", "comms.bus.hub_node",
                 "comms.bus.planner_node", "comms.recording.recorder"]
 _CONTEXT = multiprocessing.get_context("forkserver")
-_CONTEXT.set_forkserver_preload(ROLE_MODULES)
 
 
 def serve() -> None:
-    """Start the role server now (if it is not running), so that it imports while other work goes on."""
+    """Start the role server (if it is not running): called ahead, it imports while other work goes on."""
     from multiprocessing import forkserver
 
+    _CONTEXT.set_forkserver_preload(ROLE_MODULES)
     forkserver.ensure_running()
 
 
@@ -39,6 +39,7 @@ class Forked:
     """A role forked from the role server: what a deployment uses of a :class:`subprocess.Popen`."""
 
     def __init__(self, args: list[str], log: Path) -> None:
+        serve()
         self._process = _CONTEXT.Process(target=_role, args=(args, str(log), dict(os.environ)),
                                          name=args[0], daemon=True)
         self._process.start()
