@@ -225,8 +225,9 @@ class Deployment:
             time.sleep(0.02)
 
     def start(self) -> None:
-        serve()
         private_dir(self.folder)
+        settings = private_write(self.folder / "config.json", self.config.model_dump_json(indent=2))
+        serve(settings)
         self.sockets = Path(tempfile.mkdtemp(prefix="mrta-"))  # mode 0700: the owner's only
         names = acl.roles(self.hubs, planner=self.planner)
         self.credentials = acl.Credentials.generate(names + self.routers[1:]).write(self.folder / "credentials")
@@ -234,7 +235,6 @@ class Deployment:
             addresses = {name: [self.hosts.routers[k]] if k in self.hosts.routers else ["localhost", "127.0.0.1"]
                          for k, name in enumerate(self.routers, start=1)}
             self.tls_files = make_run_pki(self.folder / "credentials", self.run, names, addresses)
-        settings = private_write(self.folder / "config.json", self.config.model_dump_json(indent=2))
 
         self._start_routers()
         if self.attach is not None:

@@ -24,15 +24,22 @@ from pathlib import Path
 
 ROLE_MODULES = ["comms.cli.roles", "comms.bus.session", "comms.bus.world_node", "comms.bus.hub_node",
                 "comms.bus.planner_node", "comms.recording.recorder"]
+WARM_CONFIG = "MRTA_WARM_CONFIG"  # the configuration file whose policy the server warms
 _CONTEXT = multiprocessing.get_context("forkserver")
 
 
-def serve() -> None:
-    """Start the role server (if it is not running): called ahead, it imports while other work goes on."""
+def serve(config: Path | None = None) -> None:
+    """Start the role server (if it is not running): called ahead, it imports while other work goes on.
+    With ``config`` (a configuration's file) it also warms that configuration's policy (``comms.bus.warm``)."""
     from multiprocessing import forkserver
 
-    _CONTEXT.set_forkserver_preload(ROLE_MODULES)
-    forkserver.ensure_running()
+    _CONTEXT.set_forkserver_preload(ROLE_MODULES + (["comms.bus.warm"] if config else []))
+    if config:  # the server starts with this process's environment
+        os.environ[WARM_CONFIG] = str(config)
+    try:
+        forkserver.ensure_running()
+    finally:
+        os.environ.pop(WARM_CONFIG, None)
 
 
 class Forked:

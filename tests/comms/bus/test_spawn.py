@@ -1,14 +1,16 @@
 """Roles forked from the role server: each runs its command line, in a session of its own, with its
-diagnostics in its log and the exit status a command would have."""
+diagnostics in its log and the exit status a command would have; the server warms the run's policy."""
 
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
 
-from comms.bus.spawn import Forked
+from agents.registry import load_config as load
+from comms.bus.spawn import WARM_CONFIG, Forked
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -37,3 +39,21 @@ def test_a_forked_role_has_its_own_session_and_the_exit_status_of_a_command(tmp_
     other.kill()
     assert other.wait(30) == -signal.SIGKILL
     other.send_signal(signal.SIGTERM)  # gone: no signal to whatever has its number now
+
+
+def _warm_in_a_fresh_process(tmp_path, text: str) -> subprocess.CompletedProcess:
+    config = tmp_path / "config.json"
+    config.write_text(text)
+    env = {**os.environ, WARM_CONFIG: str(config)}
+    env.pop("MRTA_KERNELS", None)
+    return subprocess.run([sys.executable, "-c", "import sys, comms.bus.warm; print('numba' in sys.modules)"],
+                          env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_the_server_warms_the_runs_policy_and_survives_a_failing_one(tmp_path):
+    pytest.importorskip("numba")
+    large = load(depots=10, drones=100).model_dump_json()  # a large turn: the compiled kernels
+    done = _warm_in_a_fresh_process(tmp_path, large)
+    assert (done.returncode, done.stdout.strip()) == (0, "True"), done.stderr
+    done = _warm_in_a_fresh_process(tmp_path, "{not a configuration")
+    assert (done.returncode, done.stdout.strip()) == (0, "False"), done.stderr
