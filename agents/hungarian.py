@@ -38,6 +38,12 @@ _SCALAR_PAIRS = 128  # up to this many pairs, remembered scalar hashes cost less
 _pair = functools.lru_cache(maxsize=1 << 16)(functools.partial(counter_uniform_pair, _PAIR_KEY))
 
 
+@functools.lru_cache(maxsize=1 << 14)
+def _pair_row(drone: int, tasks: tuple[int, ...]) -> tuple[float, ...]:
+    """The pair hash of a drone with each of a turn's packages (a hub's next turns often see the same)."""
+    return tuple([_pair(drone, k) for k in tasks])
+
+
 def pair_hash(drones: np.ndarray, tasks: np.ndarray) -> np.ndarray:
     """(n, m) the fixed uniform of each (drone, package) pair."""
     if len(drones) * len(tasks) > _SCALAR_PAIRS:
@@ -85,12 +91,13 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     return rows, cols
 
 
-def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], ranks: list[int],
+def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], tasks: list[int], ranks: list[int],
                      columns: int) -> list[tuple[int, int]] | None:
-    """:func:`lexicographic_assignment`'s pairs with p > 0 for a small ``p`` given as lists (where numpy's
-    calls cost more than the arithmetic): its first perturbed try, from the same weights made by the
-    same operations; None where it would try again, or where the answer here could differ from that
-    solve's by a rounding: solve those with it.
+    """:func:`lexicographic_assignment`'s pairs with p > 0 for a small turn given as lists (where numpy's
+    calls cost more than the arithmetic): drone i's p is ``rows[of[i]]`` (the drones of one hub share
+    a row, whose sums with the preference are made once). Its first perturbed try, from the same weights
+    made by the same operations; None where it would try again, or where the answer here could differ
+    from that solve's by a rounding: solve those with it.
 
     The first try is the assignment of largest total weight, positive exactly on the pairs with p > 0.
     Where one side has one or two members it is found by enumeration: each member needs only its
@@ -103,12 +110,15 @@ def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], 
     weights. The decision to stop at the first try (its total against the bound) must not be within
     _MARGIN of its threshold, where the order of a sum could change it.
     """
-    n, m = len(p), len(tasks)
+    n, m = len(of), len(tasks)
     eps = PACKAGE_TIE
     scale = eps / (2 * columns * (n + 1))
     preference = [eps * ((columns - r) / columns) for r in ranks]
-    weight = [[v + preference[j] + scale * _pair(d, tasks[j]) if v > 0.0 else 0.0 for j, v in enumerate(row)]
-              for row, d in zip(p, drones)]
+    # p + preference, positive exactly where p is (every preference is)
+    bases = [[v + w if v > 0.0 else 0.0 for v, w in zip(row, preference)] for row in rows]
+    key = tuple(tasks)
+    weight = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
+              for d, g in zip(drones, of)]
     slack = eps / (8 * columns)
     small = min(n, m)
     if small == 1:
@@ -119,8 +129,8 @@ def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], 
         if side.count(w) > 1:
             return None
         i, j = (0, side.index(w)) if n == 1 else (side.index(w), 0)
-        bound = max(p[0]) if n == 1 else max(row[0] for row in p)
-        return [(i, j)] if p[i][j] >= bound - slack else None
+        bound = max(rows[0]) if n == 1 else max(row[0] for row in rows)
+        return [(i, j)] if rows[of[i]][j] >= bound - slack else None
     if small == 2:
         transposed = n > m
         members = list(zip(*weight)) if transposed else weight
@@ -134,10 +144,11 @@ def small_assignment(p: list[list[float]], drones: list[int], tasks: list[int], 
     else:
         from scipy.optimize import linear_sum_assignment
 
-        rows, cols = linear_sum_assignment(np.array(weight), maximize=True)
-        pairs = [(i, j) for i, j in zip(rows.tolist(), cols.tolist()) if p[i][j] > 0.0]
-    total = sum(p[i][j] for i, j in pairs)
-    bound = min(sum(max(row) for row in p), sum(max(row[j] for row in p) for j in range(m)))
+        r, c = linear_sum_assignment(np.array(weight), maximize=True)
+        pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
+    total = sum(rows[of[i]][j] for i, j in pairs)
+    highest = [max(row) for row in rows]
+    bound = min(sum(highest[g] for g in of), sum(max(column) for column in zip(*rows)))
     return pairs if total - (bound - slack) > _MARGIN else None
 
 
@@ -174,16 +185,25 @@ class Hungarian:
         free = [c for c, f in enumerate(view.claim_fail) if not f < 1.0]
         if n == 0 or not free:
             return [IDLE] * n
-        flat, ids = view.p + view.pending, view.drones + view.pending_drones
-        p = [[flat[i * k + c] for c in free] for i in range(len(ids))]
+        rows: list[list[float]] = []  # the distinct rows of consecutive drones (a hub's drones are)
+        of: list[int] = []
+        last = None
+        for flat, count in ((view.p, n), (view.pending, len(view.pending_drones))):
+            for i in range(0, count * k, k):
+                row = flat[i:i + k]
+                if row != last:
+                    last = row
+                    rows.append(row if len(free) == k else [row[c] for c in free])
+                of.append(len(rows) - 1)
+        ids = view.drones + view.pending_drones
         tasks = [view.tasks[c] for c in free]
-        pairs = small_assignment(p, ids, tasks, free, k)
+        pairs = small_assignment(rows, of, ids, tasks, free, k)
         if pairs is None:
-            rows, cols = lexicographic_assignment(np.array(p, dtype=float), np.array(ids), np.array(tasks),
-                                                  np.array(free), k)
-            pairs = list(zip(rows.tolist(), cols.tolist()))
+            solved = lexicographic_assignment(np.array([rows[g] for g in of], dtype=float), np.array(ids),
+                                              np.array(tasks), np.array(free), k)
+            pairs = list(zip(solved[0].tolist(), solved[1].tolist()))
         x = [IDLE] * n
         for r, c in pairs:
-            if r < n and p[r][c] > 0.0:
+            if r < n and rows[of[r]][c] > 0.0:
                 x[r] = free[c]
         return x

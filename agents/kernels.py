@@ -30,15 +30,13 @@ def ibr_respond(p, claim_best, claim_fail, x, use_max, other) -> None:
     m = len(other)
     for i in range(n):
         if use_max:
-            for k in range(m):
-                other[k] = claim_best[k]
+            other[:] = claim_best  # a slice: one call in the interpreter, a copy loop compiled
             for j in range(n):
                 k = x[j]
                 if j != i and k >= 0 and p[j * m + k] > other[k]:
                     other[k] = p[j * m + k]
         else:
-            for k in range(m):
-                other[k] = claim_fail[k]
+            other[:] = claim_fail
             for j in range(n):
                 k = x[j]
                 if j != i and k >= 0:

@@ -22,9 +22,19 @@ def _p(rng, n, m):
     return rng.choice([0.0, 0.5, 0.9, 1.0, 1.0], size=(3, m))[rng.integers(0, 3, n)]
 
 
+def _shared(p):
+    """The distinct rows of consecutive drones and each drone's row among them (as a hub's turn gives them)."""
+    rows, of = [], []
+    for row in p:
+        if not rows or row != rows[-1]:
+            rows.append(row)
+        of.append(len(rows) - 1)
+    return rows, of
+
+
 def test_small_assignment_is_the_lexicographic_assignment():
     rng = np.random.default_rng(11)
-    compared = declined = 0
+    compared = declined = shared = 0
     for _ in range(4000):
         small, large = int(rng.integers(1, 5)), int(rng.integers(1, 12))
         n, m = (small, large) if rng.random() < 0.5 else (large, small)
@@ -32,7 +42,11 @@ def test_small_assignment_is_the_lexicographic_assignment():
         columns = m + int(rng.integers(0, 5))
         ranks = rng.choice(columns, m, replace=False)
         drones, tasks = rng.choice(1000, n, replace=False), rng.choice(100000, m, replace=False)
-        got = small_assignment(p.tolist(), drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
+        rows, of = _shared(p.tolist())
+        got = small_assignment(rows, of, drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
+        assert got == small_assignment(p.tolist(), list(range(n)), drones.tolist(), tasks.tolist(), ranks.tolist(),
+                                       columns)  # a row given once for the drones sharing it, or once for each
+        shared += len(rows) < n
         if got is None:
             declined += 1
             continue
@@ -40,13 +54,14 @@ def test_small_assignment_is_the_lexicographic_assignment():
         assert got == sorted((int(r), int(c)) for r, c in zip(rows, cols) if p[r, c] > 0)
         compared += 1
     assert declined < compared / 5  # most are answered here: near-ties below the perturbation go to the retries
+    assert shared > 500  # not vacuous: many turns have drones sharing a row
 
 
 def test_a_first_try_short_of_the_bound_is_left_to_the_retries():
     # the preferred package is worth 3e-10 less: the first try takes it, below the bound by more than
     # the tolerance, and only the retries let weight win (tests/agents/test_ties.py)
     p = [[1.0 - 3e-10, 1.0]]
-    assert small_assignment(p, [0], [0, 1], [0, 1], 2) is None
+    assert small_assignment(p, [0], [0], [0, 1], [0, 1], 2) is None
     view = HubView(t=0, drones=np.arange(1), hubs=np.ones(1, int), tasks=np.arange(2), starts=np.zeros(2),
                    deadlines=np.zeros(2), travel=np.ones((1, 2)), p=np.array(p), current=np.full(1, IDLE),
                    claim_best=np.zeros(2), claim_fail=np.ones(2), pending_drones=np.zeros(0, int),
@@ -66,7 +81,7 @@ def test_a_tie_only_the_solvers_rounding_could_break_is_left_to_it():
             found = d
             break
     assert found is not None
-    assert small_assignment(p, [0, 1], [found, found + 1], [0, 0], 2) is None
+    assert small_assignment(p[:1], [0, 0], [0, 1], [found, found + 1], [0, 0], 2) is None
 
 
 def _view(rng, n, k, pending):
