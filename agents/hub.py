@@ -224,31 +224,32 @@ class Hub:
             fail[c] *= 1.0 - p
         return best, fail
 
-    def _pending(self, t: int, r: int) -> list[tuple[int, int]]:
-        """(drone, hub) of the observed hubs' idle drones that have not proposed yet, for a policy
-        that plans for peers (in round 1: later rounds read proposals)."""
-        if r != 1 or not self.policy.plans_for_peers:
+    def _pending(self, t: int, r: int) -> list[tuple[int, tuple[int, ...]]]:
+        """(hub, idle drones) of the observed hubs with idle drones that have not proposed yet, for a
+        policy that plans for peers (in round 1: later rounds read proposals)."""
+        peer_idle = self._peer_idle.get(t)
+        if r != 1 or not peer_idle or not self.policy.plans_for_peers:
             return []
         order, place = self._schedule.positions(t, 1)
-        later = [h for h in order[place[self.hub] + 1:] if h in self.observed and h not in self._absent]
-        peer_idle = self._peer_idle.get(t, {})
-        return [(d, h) for h in later for d in peer_idle.get(h, ())]
+        observed, absent = self.observed, self._absent
+        return [(h, peer_idle[h]) for h in order[place[self.hub] + 1:]
+                if peer_idle.get(h) and h in observed and h not in absent]
 
-    def _current(self, drones: list[int], cols: Columns) -> list[int] | None:
-        """Each drone's choice of this tick's earlier rounds (None: all idle, as in the first)."""
-        if not self._choice:
-            return None
+    def _current(self, drones: list[int], cols: Columns) -> list[int]:
+        """Each drone's choice of this tick's earlier rounds (asked only when some drone has one)."""
         index, choice = cols.index, self._choice
         return [index.get(choice.get(d, -1), IDLE) for d in drones]
 
     def _lists(self, t: int, drones: list[int], cols: Columns, claims, pending, current) -> ViewLists:
         k, n = len(cols.ids), len(drones)
         best, fail = claims if claims is not None else ([0.0] * k, [1.0] * k)
+        waiting: list[int] = []
         weighed: list[float] = []
-        for _, h in pending:
-            weighed += cols.weighed_list(h - 1)
+        for h, idle in pending:  # one row per hub, repeated for its drones
+            waiting += idle
+            weighed += cols.weighed_list(h - 1) * len(idle)
         return ViewLists(t, drones, cols.ids, cols.deadline_list, cols.p_list(self.hub - 1) * n,
-                         current if current is not None else [IDLE] * n, best, fail, [d for d, _ in pending], weighed)
+                         current if current is not None else [IDLE] * n, best, fail, waiting, weighed)
 
     def _view(self, t: int, drones: list[int], cols: Columns, claims, pending, current) -> HubView:
         k, n = len(cols.ids), len(drones)
@@ -258,8 +259,8 @@ class Hub:
         claim_best, claim_fail = (np.array(claims[0]), np.array(claims[1])) if claims is not None else blank[:2]
         pending_drones, weighed = _NO_DRONES, blank[2]
         if pending:
-            pending_drones = np.array([d for d, _ in pending])
-            weighed = cols.weighed([h - 1 for _, h in pending])
+            pending_drones = np.array([d for _, idle in pending for d in idle])
+            weighed = cols.weighed([h - 1 for h, idle in pending for _ in idle])
         p_rows = self._rows.get(n)
         if p_rows is None:  # shared by this tick's turns: read-only
             p_rows = self._rows[n] = read_only(np.repeat(cols.p_of(self.hub - 1)[None, :], n, axis=0))
@@ -286,9 +287,12 @@ class Hub:
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._columns(t)
         drones = self._schedule.drone_order(t, r, self._idle)
-        claims, pending, current = self._claims(t, r, cols), self._pending(t, r), self._current(drones, cols)
+        claims = self._claims(t, r, cols) if self._peer_proposals else None
+        pending = self._pending(t, r) if self._peer_idle else []
+        current = self._current(drones, cols) if self._choice else None
         x = None
-        if self._respond_lists is not None and (len(drones) + len(pending)) * len(cols.ids) < LIST_PAIRS:
+        weighed = len(drones) + sum([len(idle) for _, idle in pending]) if pending else len(drones)
+        if self._respond_lists is not None and weighed * len(cols.ids) < LIST_PAIRS:
             x = self._respond_lists(self._lists(t, drones, cols, claims, pending, current))
         if x is None:
             x = self.policy.respond(self._view(t, drones, cols, claims, pending, current)).tolist()
