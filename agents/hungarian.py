@@ -97,7 +97,7 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     calls cost more than the arithmetic): drone i's p is ``rows[of[i]]`` (the drones of one hub share
     a row, whose sums with the preference are made once). Its first perturbed try, from the same weights
     made by the same operations; None where it would try again, or where the answer here could differ
-    from that solve's by a rounding: solve those with it.
+    from its by a rounding: solve those with it.
 
     The first try is the assignment of largest total weight, positive exactly on the pairs with p > 0.
     Where one side has one or two members it is found by enumeration: each member needs only its
@@ -107,8 +107,9 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     heaviest pair exactly (it subtracts every weight from the largest, and only the largest gives 0):
     a tie is the only doubt, and the try's upper bound is that member's largest p, exactly. With two,
     the best must be ahead of the second by more than _MARGIN. Larger ones take one solve of the same
-    weights. The decision to stop at the first try (its total against the bound) must not be within
-    _MARGIN of its threshold, where the order of a sum could change it.
+    weights. Short of the bound, the unperturbed optimum is solved for as there (with one member it is
+    the bound). Each decision to stop at the first try (its total against the bound, then against the
+    optimum) must not be within _MARGIN of its threshold, where the order of a sum could change it.
     """
     n, m = len(of), len(tasks)
     eps = PACKAGE_TIE
@@ -129,8 +130,8 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
         if side.count(w) > 1:
             return None
         i, j = (0, side.index(w)) if n == 1 else (side.index(w), 0)
-        bound = max(rows[0]) if n == 1 else max(row[0] for row in rows)
-        return [(i, j)] if rows[of[i]][j] >= bound - slack else None
+        best = max(rows[0]) if n == 1 else max(row[0] for row in rows)  # the bound, and the optimum
+        return [(i, j)] if rows[of[i]][j] >= best - eps / (4 * columns) else None
     if small == 2:
         transposed = n > m
         members = list(zip(*weight)) if transposed else weight
@@ -149,7 +150,15 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     total = sum(rows[of[i]][j] for i, j in pairs)
     highest = [max(row) for row in rows]
     bound = min(sum(highest[g] for g in of), sum(max(column) for column in zip(*rows)))
-    return pairs if total - (bound - slack) > _MARGIN else None
+    if total - (bound - slack) > _MARGIN:
+        return pairs
+    if total - (bound - slack) >= -_MARGIN:
+        return None
+    from scipy.optimize import linear_sum_assignment
+
+    r, c = linear_sum_assignment(np.array([rows[g] for g in of]), maximize=True)
+    best = sum(rows[of[i]][j] for i, j in zip(r.tolist(), c.tolist()))
+    return pairs if total - (best - eps / (4 * columns)) > _MARGIN else None
 
 
 @dataclass(frozen=True)

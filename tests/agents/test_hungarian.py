@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from agents import hungarian
-from agents.hungarian import Hungarian, small_assignment, lexicographic_assignment
+from agents.hungarian import PACKAGE_TIE, Hungarian, small_assignment, lexicographic_assignment
 from agents.policy import IDLE, HubView
 
 
@@ -34,7 +34,7 @@ def _shared(p):
 
 def test_small_assignment_is_the_lexicographic_assignment():
     rng = np.random.default_rng(11)
-    compared = declined = shared = 0
+    compared = declined = shared = short = 0
     for _ in range(4000):
         small, large = int(rng.integers(1, 5)), int(rng.integers(1, 12))
         n, m = (small, large) if rng.random() < 0.5 else (large, small)
@@ -53,8 +53,20 @@ def test_small_assignment_is_the_lexicographic_assignment():
         rows, cols = lexicographic_assignment(p, drones, tasks, ranks, columns)
         assert got == sorted((int(r), int(c)) for r, c in zip(rows, cols) if p[r, c] > 0)
         compared += 1
+        bound = min(p.max(axis=1).sum(), p.max(axis=0).sum())
+        short += sum(p[r, c] for r, c in got) < bound - PACKAGE_TIE / (8 * columns)
     assert declined < compared / 5  # most are answered here: near-ties below the perturbation go to the retries
     assert shared > 500  # not vacuous: many turns have drones sharing a row
+    assert short > 20  # and first tries short of the bound, which the unperturbed optimum let stand
+
+
+def test_a_first_try_short_of_the_bound_stands_within_the_optimums_tolerance():
+    # the preferred package is worth 1e-10 less: below the bound by more than eps / (8 K), within
+    # eps / (4 K) of the optimum, so the first try stands (lexicographic_assignment's second test)
+    p = np.array([[1.0 - 1e-10, 1.0]])
+    assert small_assignment(p.tolist(), [0], [0], [0, 1], [0, 1], 2) == [(0, 0)]
+    rows, cols = lexicographic_assignment(p, np.arange(1), np.arange(2), np.arange(2), 2)
+    assert list(zip(rows.tolist(), cols.tolist())) == [(0, 0)]
 
 
 def test_a_first_try_short_of_the_bound_is_left_to_the_retries():
