@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from operator import itemgetter
 
 import networkx as nx
 import numpy as np
@@ -39,6 +40,7 @@ _NO_DRONES = np.zeros(0, dtype=int)
 _ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
+_TASK = itemgetter(1)  # of a (drone, task) choice
 Choices = tuple[tuple[int, int], ...]
 
 
@@ -211,18 +213,22 @@ class Hub:
         if not proposals:
             return None
         index = cols.index
-        claims = [(peer, c) for peer, key in self._read(t, r).items() for _, task in proposals.get(key, ())
-                  if (c := index.get(task)) is not None]
-        if not claims:
-            return None
-        k = len(cols.ids)
-        best, fail = [0.0] * k, [1.0] * k
-        for peer, c in claims:
-            p = cols.p_at(c, peer - 1)
-            if p > best[c]:
-                best[c] = p
-            fail[c] *= 1.0 - p
-        return best, fail
+        best: list[float] = []
+        fail: list[float] = []
+        for peer, key in self._read(t, r).items():
+            choices = proposals.get(key)
+            if not choices:
+                continue
+            for c in map(index.get, map(_TASK, choices)):  # the columns of the choices, in C
+                if c is None:
+                    continue
+                if not best:
+                    best, fail = [0.0] * len(cols.ids), [1.0] * len(cols.ids)
+                p = cols.p_at(c, peer - 1)
+                if p > best[c]:
+                    best[c] = p
+                fail[c] *= 1.0 - p
+        return (best, fail) if best else None
 
     def _pending(self, t: int, r: int) -> list[tuple[int, tuple[int, ...]]]:
         """(hub, idle drones) of the observed hubs with idle drones that have not proposed yet, for a
