@@ -24,8 +24,8 @@ from __future__ import annotations
 import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
-from itertools import compress, count, repeat
-from operator import add, ge, le, mul
+from itertools import compress, count, groupby, repeat
+from operator import add, ge, gt, mul
 
 import numpy as np
 
@@ -130,17 +130,13 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     eps = PACKAGE_TIE
     scale = eps / (2 * columns * (n + 1))
     preference = list(map(_preferences(columns).__getitem__, ranks))
-    # p + preference + scale * hash where p > 0, else 0: the sums by map (no bytecode per pair), the
-    # first one once per distinct row
+    # (p + preference + scale * hash) * (p > 0): those sums exactly where p > 0, else 0.0; by map (no
+    # bytecode per pair), the first sum and the flags once per distinct row
     sums = [list(map(add, row, preference)) for row in rows]
-    unreachable = [_indices(map(le, row, repeat(0.0))) for row in rows]
+    reachable = [list(map(gt, row, repeat(0.0))) for row in rows]
     key = tuple(tasks)
-    weight = []
-    for d, g in zip(drones, of):
-        w = list(map(add, sums[g], map(mul, _pair_row(d, key), repeat(scale))))
-        for j in unreachable[g]:
-            w[j] = 0.0
-        weight.append(w)
+    weight = [list(map(mul, map(add, sums[g], map(mul, _pair_row(d, key), repeat(scale))), reachable[g]))
+              for d, g in zip(drones, of)]
     slack = eps / (8 * columns)
     small = min(n, m)
     if small == 1:
@@ -217,14 +213,11 @@ class Hungarian:
             return [IDLE] * n
         rows: list[list[float]] = []  # the distinct rows of consecutive drones (a hub's drones are)
         of: list[int] = []
-        last = None
         for flat, members in ((view.p, n), (view.pending, len(view.pending_drones))):
-            for i in range(0, members * k, k):
-                row = flat[i:i + k]
-                if row != last:
-                    last = row
-                    rows.append(row if len(free) == k else list(map(row.__getitem__, free)))
-                of.append(len(rows) - 1)
+            starts = range(0, members * k, k)
+            for row, same in groupby(map(flat.__getitem__, map(slice, starts, map(add, starts, repeat(k))))):
+                rows.append(row if len(free) == k else list(map(row.__getitem__, free)))
+                of += [len(rows) - 1] * len(list(same))
         ids = view.drones + view.pending_drones
         tasks = list(map(view.tasks.__getitem__, free))
         pairs = small_assignment(rows, of, ids, tasks, free, k)
