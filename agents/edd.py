@@ -8,8 +8,6 @@ which checks only the sensing range.)"""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import repeat
-from operator import ge
 
 import numpy as np
 
@@ -46,7 +44,7 @@ class EDD:
     @staticmethod
     def _scan(view: ViewLists) -> list[int]:
         choices = [IDLE] * len(view.drones)
-        kernels.edd_respond(view.p, view.deadlines, list(map(ge, view.claim_fail, repeat(1.0))), choices)  # unclaimed
+        kernels.edd_respond(view.p, view.deadlines, [not f < 1.0 for f in view.claim_fail], choices)
         return choices
 
     def _with_reference_defects(self, view: HubView) -> np.ndarray:

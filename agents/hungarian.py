@@ -22,10 +22,7 @@ the centralised assignment exactly.
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterable
 from dataclasses import dataclass
-from itertools import compress, count, groupby, repeat
-from operator import add, ge, gt, mul
 
 import numpy as np
 
@@ -45,18 +42,6 @@ _pair = functools.lru_cache(maxsize=1 << 16)(functools.partial(counter_uniform_p
 def _pair_row(drone: int, tasks: tuple[int, ...]) -> tuple[float, ...]:
     """The pair hash of a drone with each of a turn's packages (a hub's next turns often see the same)."""
     return tuple([_pair(drone, k) for k in tasks])
-
-
-@functools.lru_cache(maxsize=256)
-def _preferences(columns: int) -> list[float]:
-    """The tie rule's preference weight of each rank among ``columns``, times PACKAGE_TIE (not to be
-    written into)."""
-    return [PACKAGE_TIE * ((columns - r) / columns) for r in range(columns)]
-
-
-def _indices(flags: Iterable[bool]) -> list[int]:
-    """The places of the true ones (by C loops: a small turn's lists are short, its calls many)."""
-    return list(compress(count(), flags))
 
 
 def pair_hash(drones: np.ndarray, tasks: np.ndarray) -> np.ndarray:
@@ -129,13 +114,11 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     n, m = len(of), len(tasks)
     eps = PACKAGE_TIE
     scale = eps / (2 * columns * (n + 1))
-    preference = list(map(_preferences(columns).__getitem__, ranks))
-    # (p + preference + scale * hash) * (p > 0): those sums exactly where p > 0, else 0.0; by map (no
-    # bytecode per pair), the first sum and the flags once per distinct row
-    sums = [list(map(add, row, preference)) for row in rows]
-    reachable = [list(map(gt, row, repeat(0.0))) for row in rows]
+    preference = [eps * ((columns - r) / columns) for r in ranks]
+    # p + preference, positive exactly where p is (every preference is)
+    bases = [[v + w if v > 0.0 else 0.0 for v, w in zip(row, preference)] for row in rows]
     key = tuple(tasks)
-    weight = [list(map(mul, map(add, sums[g], map(mul, _pair_row(d, key), repeat(scale))), reachable[g]))
+    weight = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
               for d, g in zip(drones, of)]
     slack = eps / (8 * columns)
     small = min(n, m)
@@ -166,7 +149,7 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
         pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
     total = sum(rows[of[i]][j] for i, j in pairs)
     highest = [max(row) for row in rows]
-    bound = min(sum(map(highest.__getitem__, of)), sum(map(max, zip(*rows))))
+    bound = min(sum(highest[g] for g in of), sum(max(column) for column in zip(*rows)))
     if total - (bound - slack) > _MARGIN:
         return pairs
     if total - (bound - slack) >= -_MARGIN:
@@ -208,18 +191,21 @@ class Hungarian:
 
     def respond_lists(self, view: ViewLists) -> list[int]:
         n, k = len(view.drones), len(view.tasks)
-        free = _indices(map(ge, view.claim_fail, repeat(1.0)))
+        free = [c for c, f in enumerate(view.claim_fail) if not f < 1.0]
         if n == 0 or not free:
             return [IDLE] * n
         rows: list[list[float]] = []  # the distinct rows of consecutive drones (a hub's drones are)
         of: list[int] = []
-        for flat, members in ((view.p, n), (view.pending, len(view.pending_drones))):
-            starts = range(0, members * k, k)
-            for row, same in groupby(map(flat.__getitem__, map(slice, starts, map(add, starts, repeat(k))))):
-                rows.append(row if len(free) == k else list(map(row.__getitem__, free)))
-                of += [len(rows) - 1] * len(list(same))
+        last = None
+        for flat, count in ((view.p, n), (view.pending, len(view.pending_drones))):
+            for i in range(0, count * k, k):
+                row = flat[i:i + k]
+                if row != last:
+                    last = row
+                    rows.append(row if len(free) == k else [row[c] for c in free])
+                of.append(len(rows) - 1)
         ids = view.drones + view.pending_drones
-        tasks = list(map(view.tasks.__getitem__, free))
+        tasks = [view.tasks[c] for c in free]
         pairs = small_assignment(rows, of, ids, tasks, free, k)
         if pairs is None:
             solved = lexicographic_assignment(np.array([rows[g] for g in of], dtype=float), np.array(ids),

@@ -11,8 +11,6 @@ reference code: Hungarian and SCoBA) evaluates p at the absolute deadline, F(dea
 from __future__ import annotations
 
 from collections.abc import Callable
-from itertools import repeat
-from operator import itemgetter, mul, sub
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -23,7 +21,6 @@ from world.tasks import Task
 from world.travel import Spread, prepared_cdf, prepared_success
 
 _SCALAR_UP_TO = 24
-_DEADLINE, _MU, _INV, _IN_RANGE = (itemgetter(i) for i in range(1, 5))  # the fields of a package's row
 T = TypeVar("T")
 
 
@@ -61,7 +58,7 @@ class Packages:
         self.ids = ids  # package numbers, in order
         self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
-        self.deadline_list = list(map(_DEADLINE, rows))
+        self.deadline_list = [r[1] for r in rows]
         self._travel: dict[tuple[int, int], np.ndarray] = {}
 
     @lazy
@@ -188,10 +185,8 @@ class Columns:
             if "p" in self.__dict__ or h in self._columns or len(self.ids) > _SCALAR_UP_TO:
                 row = self.p_of(h).tolist()
             else:
-                # by map: the loop, the slack and the hub's mu and inverse half-width in C
-                at_h, rows = itemgetter(h), self._rows
-                row = list(map(prepared_success, map(sub, self.deadline_list, repeat(self.now)),
-                               map(at_h, map(_MU, rows)), map(at_h, map(_INV, rows))))
+                t = self.now
+                row = [prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows]
             self._lists[h] = row
         return row
 
@@ -200,8 +195,7 @@ class Columns:
         package, as a list (not to be written into)."""
         row = self._weighed.get(h)
         if row is None:
-            # p * True is p, p * False is 0.0 (as the arrays' product in weighed)
-            row = self._weighed[h] = list(map(mul, self.p_list(h), map(itemgetter(h), map(_IN_RANGE, self._rows))))
+            row = self._weighed[h] = [p if r[4][h] else 0.0 for p, r in zip(self.p_list(h), self._rows)]
         return row
 
     def weighed(self, hubs: list[int]) -> np.ndarray:
@@ -283,7 +277,7 @@ class TaskBook:
         self.available(t)
         if self._sorted is None:
             ids = sorted(self._rows)
-            self._sorted = Packages(ids, list(map(self._rows.__getitem__, ids)), self._scenario.n_hubs)
+            self._sorted = Packages(ids, [self._rows[k] for k in ids], self._scenario.n_hubs)
         packages = self._sorted
         order = self._ties.order(t, packages.ids, packages.deadline_list)
         if order is not None:
