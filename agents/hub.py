@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from operator import itemgetter
 
 import networkx as nx
 import numpy as np
@@ -40,7 +39,6 @@ _NO_DRONES = np.zeros(0, dtype=int)
 _ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
-_TASK = itemgetter(1)  # of a (drone, task) choice
 Choices = tuple[tuple[int, int], ...]
 
 
@@ -219,7 +217,8 @@ class Hub:
             choices = proposals.get(key)
             if not choices:
                 continue
-            for c in map(index.get, map(_TASK, choices)):  # the columns of the choices, in C
+            for _, task in choices:
+                c = index.get(task)
                 if c is None:
                     continue
                 if not best:
