@@ -25,7 +25,7 @@ def _books(depots: int, drones: int, trial: int) -> list[TaskBook]:
 
 @pytest.mark.parametrize("depots, drones, trial", [(5, 15, 0), (5, 15, 1), (10, 100, 0)])
 def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial):
-    compared = by_map = 0
+    compared = by_lists = 0
     for book in _books(depots, drones, trial):
         for t in (0, 20, 60, 95):
             if not book.available(t):
@@ -40,8 +40,8 @@ def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial)
             hubs = list(range(depots))
             for h in hubs:
                 assert cols.p_of(h).tobytes() == matrix.p_of(h).tobytes()
-                lists = Columns(cols.now, cols.packages)  # a small turn's rows, made by map
-                by_map += len(cols.ids) <= 24
+                lists = Columns(cols.now, cols.packages)  # a small turn's rows, one by one
+                by_lists += len(cols.ids) <= 24
                 assert np.array(lists.p_list(h)).tobytes() == matrix.p[:, h].tobytes()
                 weighed = matrix.p[:, h] * matrix.in_range[:, h]
                 assert np.array(lists.weighed_list(h), dtype=float).tobytes() == weighed.tobytes()
@@ -51,7 +51,7 @@ def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial)
                 fresh = Columns(cols.now, cols.packages)
                 assert fresh.weighed(peers).tobytes() == np.ascontiguousarray(matrix.weighed(peers)).tobytes()
     assert compared > 5  # the one-by-one path of weighed ran
-    assert by_map > 5  # and that of the lists
+    assert by_lists > 5  # and that of the lists
 
 
 def test_travel_rows_made_at_once_are_those_made_one_by_one():
