@@ -42,6 +42,14 @@ _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
 
 
+def speaks(report: TickReport) -> bool:
+    """Whether a hub says anything at the report's tick on a bus: one with no idle drone takes no turn
+    and publishes nothing (its proposals would be empty in every round; the world waits for none, and
+    its observers' reports name it busy), unless the world counts it out: then it speaks, to be heard
+    alive and let back in."""
+    return bool(report.idle) or report.hub in report.absent
+
+
 class Hub:
     def __init__(self, hub: int, scenario: Scenario, graph: nx.DiGraph | CommSchedule, policy: Policy,
                  schedule: TurnSchedule, spread: Spread, ties: TieRule = TieRule(),
@@ -72,6 +80,7 @@ class Hub:
         self._plannable: bool | None = None  # whether this tick has an idle drone and an available package
         self._absent: frozenset[int] = frozenset()  # observed hubs out of this tick (dead or silent)
         self.last_round = 0  # the last round this hub took its turn in, this tick
+        self.speaks = False  # whether it says anything this tick on a bus (:func:`speaks`)
         self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
@@ -95,12 +104,14 @@ class Hub:
         self._cols = None
         self._plannable = None
         self.last_round = 0
+        self.speaks = speaks(report)
         return self.status(report)
 
     def status(self, report: TickReport) -> HubStatus | None:
         """The status to publish with this report, if the policy reads statuses (only one that plans
-        for peers does: the others would only pay for the messages)."""
-        if not self.policy.plans_for_peers:
+        for peers does: the others would only pay for the messages) and the hub has an idle drone (a
+        hub without is named busy to its observers, who read it as no idle drone)."""
+        if not self.policy.plans_for_peers or not report.idle:
             return None
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
 

@@ -3,7 +3,9 @@
 It hears only what the router lets its credentials hear (its own tick reports, each with the previous
 tick's commit, the world's round messages, the observed hubs' status and proposals), feeds the
 messages to the same ``Hub`` the in-process runner uses, and takes its turn as soon as
-:meth:`Hub.ready` says everything that turn reads has arrived. All messages are handled on the one
+:meth:`Hub.ready` says everything that turn reads has arrived. At a tick at which it has no idle drone
+it says nothing (:func:`agents.hub.speaks`), and waits for none of the observed hubs its report names
+busy. All messages are handled on the one
 subscriber thread, in arrival order. Under a graph schedule it publishes on the keys of the tick's
 period, and the router lets it hear what the graph in force allows. Messages it may not read yet (of
 the next trial, or a peer's ahead of a restarted hub's first report) are held, a few per key, and
@@ -100,6 +102,7 @@ class HubNode:
             first = hub.t < 0
             report = msg.core()
             status = hub.on_report(report)
+            hub.excuse(report.t, msg.busy)
             self.round = 1
             if status is not None:
                 self.node.publish(keys.status_in(self.hub_id, self._period(status.t)),
@@ -149,7 +152,7 @@ class HubNode:
             self.node.publish(self.node.keys.proposal_in(self.hub_id, self._period(self._last.t)), self._last)
 
     def _try_turn(self, hub: Hub, trial: int) -> None:
-        if self.global_view or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
+        if self.global_view or not hub.speaks or hub.last_round >= self.round or not hub.ready(hub.t, self.round):
             return
         self._publish(wire.ProposalMsg.of(trial, hub.take_turn(hub.t, self.round)))
 

@@ -3,7 +3,8 @@
 The one deliberately centralised role: it hears what every hub senses (``P/hub/*/sensed``: the new
 packages in the hub's region and its idle drones), plans for the whole fleet with
 :class:`agents.central.CentralPlanner` (what the in-process runner uses), and answers each hub on
-``P/planner/to/<h>`` with its drones' dispatches. Allowed only under the complete graph.
+``P/planner/to/<h>`` with its drones' dispatches (none to a hub that says nothing at the tick:
+:func:`agents.hub.speaks`). Allowed only under the complete graph.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import queue
 import zenoh
 
 from agents import setup
+from agents.hub import speaks
 from comms.bus import wire
 from comms.bus.acl import PLANNER
 from comms.bus.node import Node
@@ -31,7 +33,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
         gc.freeze()  # as a hub does once it is set up (comms.bus.hub_node.main)
         node.announce()
         print("planner: ready", flush=True)
-        trial, planner, planned = None, None, -1
+        trial, planner, planned, committed = None, None, -1, -1
         sensed: dict[int, dict[int, wire.Sensed]] = {}
         while not stop.is_set():
             try:
@@ -39,10 +41,16 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
             except queue.Empty:
                 continue
             if isinstance(msg, wire.EpisodeStart):
-                trial, planner, planned, sensed = msg.trial, setup.planner(config, msg.trial), -1, {}
+                trial, planner, planned, committed, sensed = msg.trial, setup.planner(config, msg.trial), -1, -1, {}
+            elif isinstance(msg, wire.CommitMsg) and msg.trial == trial:
+                committed = max(committed, msg.t)
             elif isinstance(msg, wire.Sensed) and msg.trial == trial and planner is not None:
-                if not planned < msg.t <= planned + 2:  # lockstep: the next tick, or one early report
-                    node.reject(key, f"sensed for tick {msg.t} after planning tick {planned}")
+                # lockstep with the world's clock: a tick not planned yet, at most the world's next one
+                # or one early report (the world passes the ticks at which no hub has an idle drone
+                # without waiting for this planner, which then plans them behind it, in order)
+                if not planned < msg.t <= max(planned, committed) + 2:
+                    node.reject(key, f"sensed for tick {msg.t} after planning tick {planned}, "
+                                     f"the world's commit of tick {committed}")
                     continue
                 if len(set(msg.idle)) != len(msg.idle) or any(not 0 <= d < len(hub_of) or hub_of[d] != msg.hub
                                                               for d in msg.idle):
@@ -51,7 +59,10 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
                 tick = sensed.setdefault(msg.t, {})
                 tick.setdefault(msg.hub, msg)
                 if len(tick) == n_hubs:
-                    for p in planner.proposals([tick[h].core() for h in sorted(tick)]):
+                    reports = [tick[h].core() for h in sorted(tick)]
+                    for p in planner.proposals(reports):
+                        if not speaks(reports[p.hub - 1]):
+                            continue  # its drones are all away: it says nothing this tick, nobody waits for it
                         node.publish(node.keys.plan(p.hub), wire.PlanMsg(
                             trial=trial, t=p.t, hub=p.hub, choices=p.choices, planning_s=p.planning_s))
                     del sensed[msg.t]

@@ -260,9 +260,12 @@ class CommitMsg(InTrial[m.Commit]):
 @derived(m.TickReport)
 class TickReportMsg(InTrial[m.TickReport]):
     """The world's report to one hub; it also carries the previous tick's commit, so that a hub that
-    missed that message (a router restart) still applies it, and the hubs out of this tick."""
+    missed that message (a router restart) still applies it, and the hubs out of this tick; and the
+    hubs it observes that have no idle drone at the tick (``busy``): they say nothing in it, and
+    their proposals would be empty in every round, so it waits for none of them."""
 
     previous: CommitMsg | None = None
+    busy: tuple[HubId, ...] = ()
 
 
 class Sensed(TickReportMsg):

@@ -25,6 +25,7 @@ from comms.bus import wire
 from comms.bus.acl import WORLD, hub_role
 from comms.bus.node import Node
 from world.clock import run_world
+from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.viz import hubs_geojson, map_geojson
@@ -91,6 +92,18 @@ class Liveness:
             return back
 
 
+def busy_peers(reports: list[TickReport], graph: CommSchedule) -> tuple[set[int], dict[int, tuple[int, ...]]]:
+    """The hubs with no idle drone at the reports' tick, and for each hub those of them it observes
+    then: they take no turn and say nothing in the tick (:func:`agents.hub.speaks`), since their
+    proposals would be empty in every round, so neither the world nor an observer waits for them (an
+    observer would have learnt as much from their empty proposals)."""
+    busy = {r.hub for r in reports if not r.idle}
+    if not busy:
+        return busy, {}
+    period = graph.period(reports[0].t)
+    return busy, {r.hub: tuple(sorted(busy & graph.observed(r.hub, period))) for r in reports}
+
+
 def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
     """Why the world never takes this proposal (None: it may): drones not its hub's, or one twice."""
     drones = [d for d, _ in msg.choices]
@@ -102,6 +115,8 @@ def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
 class ZenohTransport:
     """Lockstep over Zenoh, robust to dead, silent and restarted hubs and to a router restart:
 
+    - a hub with no idle drone at a tick says nothing in it: the world and its observers (told by
+      the ``busy`` field) do not wait for it (:func:`busy_peers`);
     - a hub without a liveliness token, or silent past ``round_timeout``, is out of the tick: the
       world and the other hubs (told by the ``absent`` field) stop waiting for it; its idle drones
       wait, its drones in flight still land and deliver (that is the world's physics);
@@ -139,6 +154,7 @@ class ZenohTransport:
         self._since = time.monotonic()  # when the current round began
         self._started = time.monotonic()
         self.absent: set[int] = set()
+        self._busy: set[int] = set()  # hubs with no idle drone this tick: not waited for
         self._silent: set[int] = set()
         self._resync: set[int] = set()
         self._reports: list[wire.TickReportMsg] = []
@@ -211,14 +227,16 @@ class ZenohTransport:
         if gone:
             self._note(f"hub(s) {sorted(gone)} gone at tick {t}")
         self.absent = dead | self._silent
+        self._busy, busy = busy_peers(reports, self.graph)
+        absent = tuple(sorted(self.absent))
         msgs = []
         for report in reports:
             h = report.hub
             if h in self._resync and h not in self.absent:
                 report = self.world.resync(report)
                 self._resync.discard(h)
-            msgs.append(wire.TickReportMsg.of(self.trial, report._replace(absent=tuple(sorted(self.absent))),
-                                              previous=self._previous))
+            msgs.append(wire.TickReportMsg.of(self.trial, report._replace(absent=absent), previous=self._previous,
+                                              busy=busy.get(h, ())))
         self._reports = msgs
         self._send_reports()
 
@@ -233,11 +251,12 @@ class ZenohTransport:
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         started = last = time.monotonic()
         seen = 0
+        hubs = set(self.hubs) - self._busy
         while True:
             if self._stop.is_set():
                 raise Stopped
             with self._cv:
-                if not self._spoke and len(self._heard) == seen and set(self.hubs) - self.absent - set(self._heard):
+                if not self._spoke and len(self._heard) == seen and hubs - self.absent - set(self._heard):
                     self._cv.wait(0.05)
                 heard = dict(self._heard)
                 spoke, self._spoke = self._spoke, set()
@@ -245,8 +264,8 @@ class ZenohTransport:
                     self._note(f"hub {h} speaks again at tick {t}: resync")
                     self._silent.discard(h)
                     self._resync.add(h)
-            if not set(self.hubs) - self.absent - set(heard):
-                return {h: p for h, p in heard.items() if h not in self.absent}
+            if not hubs - self.absent - set(heard):
+                return {h: p for h, p in heard.items() if h in hubs and h not in self.absent}
             now = time.monotonic()
             if len(heard) > seen:
                 seen, last = len(heard), now
@@ -254,7 +273,7 @@ class ZenohTransport:
             dead = self.liveness.dead() - self.absent
             # silence counts from when a hub could last have been heard: not through an outage
             waited = now - max(started, self.liveness.heard_at)
-            late = (set(self.hubs) - self.absent - set(heard)
+            late = (hubs - self.absent - set(heard)
                     if waited > self.round_timeout and self.liveness.alive else set())
             if dead or late:
                 if late:

@@ -27,9 +27,10 @@ from dataclasses import dataclass, field
 from agents import setup
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import impossible
+from comms.bus.world_node import busy_peers, impossible
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
+from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.results import EpisodeResult
@@ -98,14 +99,16 @@ class RecordedDecisions:
     round by round; the rounds end by the world's own rule, and must end where the recorded commit
     says. Hubs out of a tick are those the recording names (who was alive is not the model's to say)."""
 
-    def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings) -> None:
+    def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings, graph: CommSchedule) -> None:
         self._run = run
+        self._graph = graph
         self._trial = trial
         self._world = world
         self._findings = findings
         self._hubs = range(1, world.n_hubs + 1)
         self._sent: dict[int, set[int]] = {h: set() for h in self._hubs}  # packages reported to each hub
         self._absent: frozenset[int] = frozenset()  # out of the tick from its start
+        self._busy: set[int] = set()  # no idle drone at the tick: no proposal read (the world reads none)
         self._commit: tuple[Recorded, wire.CommitMsg] | None = None
 
     def send_reports(self, reports: list[TickReport]) -> None:
@@ -115,15 +118,20 @@ class RecordedDecisions:
             if trial in self._run.results or t == 0:
                 raise Divergence(f"no commit recorded for trial {trial}, tick {t}")
             raise _Ended
+        self._busy, busy = busy_peers(reports, self._graph)
         for r in reports:
             found = self._run.ticks.get((trial, t, r.hub))
             if found is None:
                 raise Divergence(f"no report recorded for hub {r.hub} at trial {trial}, tick {t}")
             rec_msg, msg = found
-            expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
+            # the busy peers named must have no idle drone and be observed; a recording made before
+            # reports named them names none (naming fewer only makes a hub wait for empty proposals)
+            told = msg.busy if set(msg.busy) <= set(busy.get(r.hub, ())) else busy.get(r.hub, ())
+            expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous, busy=told)
             if msg != expected:  # a resync after the hub came back: everything it senses and may know now
                 r = self._world.resync(r)
-                expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous)
+                expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous,
+                                                 busy=told)
             if msg != expected:
                 raise Divergence(f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
                                  f"but the world sends {expected.model_dump_json()[:300]}")
@@ -137,8 +145,9 @@ class RecordedDecisions:
         absent = frozenset(commit.absent) if last else self._absent
         # decisions only: a recorded planning time is a hub's claim (the world bounded it by what it
         # measured; a forged one could even overflow the step's sum)
+        out = absent | self._busy
         heard = {h: p.core()._replace(planning_s=0.0) for h in self._hubs
-                 if h not in absent and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
+                 if h not in out and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches
             for h, proposal in heard.items():
                 for drone, task in proposal.choices:
@@ -189,7 +198,8 @@ def audit(rec: Recording) -> AuditReport:
     for trial in run.trials:
         world = setup.world(config, trial)
         try:
-            result = run_world(world, RecordedDecisions(run, trial, world, findings), config.horizon, max_rounds,
+            result = run_world(world, RecordedDecisions(run, trial, world, findings, config.comm_schedule()),
+                               config.horizon, max_rounds,
                                welfare=setup.step_welfare(config, world))
             _check_results(run, trial, result, findings)
         except _Ended:

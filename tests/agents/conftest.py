@@ -1,12 +1,15 @@
 import pytest
 
 from agents.hub import Hub
+from comms.bus.world_node import busy_peers
 from comms.local import HubsInProcess
 
 
 def deliver_every_message(monkeypatch):
-    """The in-process transport as hub processes run it: every hub takes every report and takes its
-    turn in every round, and hears every proposal of the hubs it observes, empty ones too."""
+    """The in-process transport as hub processes run it: every hub takes every report, is told which
+    observed hubs are busy (no idle drone) as the world's reports on Zenoh tell it, takes its turn in
+    every round unless it has no idle drone (then it says nothing), and hears every proposal and
+    status of the hubs it observes, empty ones too."""
 
     def deliver(transport, proposal):
         for hub in transport._observers[proposal.hub]:
@@ -19,7 +22,10 @@ def deliver_every_message(monkeypatch):
 
     def send_reports(transport, reports, original=HubsInProcess.send_reports):
         original(transport, reports)
-        transport._planning = {hub.hub: hub for hub in transport._took}
+        _, busy = busy_peers(reports, transport._comm)
+        for hub in transport._took:
+            hub.excuse(hub.t, busy.get(hub.hub, ()))
+        transport._planning = {hub.hub: hub for hub in transport._took if hub.speaks}
 
     monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)
     monkeypatch.setattr(HubsInProcess, "send_reports", send_reports)

@@ -40,12 +40,22 @@ def test_a_hub_hears_exactly_the_hubs_it_observes_at_each_tick(policy, monkeypat
             heard.append((self.hub, msg.hub, msg.t))
             return original(self, msg)
         monkeypatch.setattr(Hub, name, spy)
+    idle_at = set()  # (hub, t) with an idle drone
+    on_report = Hub.on_report
+
+    def reported(self, report):
+        if report.idle:
+            idle_at.add((report.hub, report.t))
+        return on_report(self, report)
+    monkeypatch.setattr(Hub, "on_report", reported)
     result = run_episode(config, 0)
     assert result.gammas == comm.gammas(50) and result.gammas[7] == 5 and result.gammas[40] == 2
-    assert all(sender in comm.observed(receiver, comm.period(t)) for receiver, sender, t in heard)
-    for p in comm.periods:  # and every edge in force carried something in its period
+    assert all(sender in comm.observed(receiver, comm.period(t)) and (sender, t) in idle_at
+               for receiver, sender, t in heard)
+    for p in comm.periods:  # and every edge in force whose observed hub had an idle drone carried something
         carried = {(r, s) for r, s, t in heard if p.start <= t < p.end}
-        assert carried == set(p.graph.edges)
+        assert carried == {(r, s) for r, s in p.graph.edges if any((s, t) in idle_at for t in range(p.start, p.end))}
+    assert not any((h, t) in idle_at for h in comm.hubs for t in range(7, 15))  # ring's period: all drones away
     assert result.outcomes != run_episode(load_config(policy=policy, **SHORT), 0).outcomes
 
 

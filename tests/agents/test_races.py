@@ -188,3 +188,75 @@ def test_a_seeded_world_counts_a_live_hub_dead_only_after_its_token_vanishes():
         [keys.alive(f"hub{h}") for h in (1, 2, 3, 4, 5)] + [keys.alive("recorder")])})()
     live = Liveness(node, [1, 2, 3, 4, 5])
     assert live.alive == {1, 2, 3, 4, 5} and live.dead() == set()
+
+
+class Publishing(FakeNode):
+    def __init__(self, keys):
+        super().__init__(keys)
+        self.published = []
+
+    def publish(self, key, msg):
+        self.published.append((key, msg))
+
+
+def _busy_tick():
+    """Hungarian on the ring (hub 2 observes 1 and 3, and reads their statuses); tick 0's reports,
+    hubs 1 and 3 with no idle drone."""
+    from agents import setup
+
+    config = load(policy="hungarian", **CONFIG)
+    reports = [r._replace(idle=()) if r.hub in (1, 3) else r for r in setup.world(config, 0).begin_tick(0)]
+    return config, reports
+
+
+def _hub_process(config, hub, report, busy):
+    from comms.bus import wire
+    from comms.bus.hub_node import HubNode
+
+    node = Publishing(wire.Keys("r"))
+    shell = HubNode(node, config, hub)
+    shell.handle(node.keys.start, wire.EpisodeStart(trial=0, horizon=config.horizon))
+    shell.handle(node.keys.tick(hub), wire.TickReportMsg.of(0, report, busy=busy))
+    return [type(m).__name__ for _, m in node.published]
+
+
+def test_a_hub_process_without_idle_drones_says_nothing_and_its_observer_waits_for_none_of_it():
+    from comms.bus.world_node import busy_peers
+
+    config, reports = _busy_tick()
+    _, busy = busy_peers(reports, config.comm_schedule())
+    assert busy[2] == (1, 3) and busy[4] == (3,) and busy[1] == ()
+    assert _hub_process(config, 1, reports[0], busy[1]) == []
+    assert _hub_process(config, 1, reports[0]._replace(absent=(1,)), ()) == ["ProposalMsg"]  # counted out: heard
+    assert _hub_process(config, 2, reports[1], busy[2]) == ["HubStatusMsg", "ProposalMsg"]
+    assert _hub_process(config, 2, reports[1], ()) == ["HubStatusMsg"]  # untold, it would wait for hubs 1 and 3
+
+
+class Alive:
+    alive = {1, 2, 3, 4, 5}
+    heard_at = 0.0
+
+    def dead(self):
+        return set()
+
+    def take_returned(self):
+        return set()
+
+
+def test_the_world_waits_for_no_hub_without_idle_drones_and_names_them_to_their_observers():
+    import threading
+
+    from agents import setup
+    from comms.bus import wire
+    from comms.bus.world_node import ZenohTransport
+
+    config, reports = _busy_tick()
+    node = Publishing(wire.Keys("r"))
+    transport = ZenohTransport(node, liveness=Alive(), config=config, trial=0, world=setup.world(config, 0),
+                               round_timeout=0.5, stop=threading.Event())
+    transport.send_reports(reports)
+    assert {m.hub: m.busy for _, m in node.published} == {1: (), 2: (1, 3), 3: (), 4: (3,), 5: (1,)}
+    for h in (2, 4, 5):
+        transport.receive(node.keys.proposal(h), wire.ProposalMsg(trial=0, t=0, round=1, hub=h, choices=(),
+                                                                   changed=False, planning_s=0.0))
+    assert set(transport.proposals(0, 1)) == {2, 4, 5} and transport.absent == set()  # none counted silent

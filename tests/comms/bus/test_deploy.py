@@ -144,6 +144,26 @@ def test_mcap_holds_every_kind_with_its_schema_and_the_results(recorded):
     assert early and early <= reported
 
 
+def test_a_hub_without_idle_drones_says_nothing_and_its_observers_are_told(recorded):
+    """In the recording: no proposal or status of a hub at a tick whose report gave it no idle drone
+    (unless the world counted it out), and every report names exactly the busy hubs its hub observes."""
+    from comms.bus.world_node import busy_peers
+    from comms.recording.read import read
+
+    rec = read(recorded["deployment"].mcap)
+    reports: dict[tuple[int, int], dict[int, wire.TickReportMsg]] = {}
+    for _, m in rec.of(wire.TickReportMsg):
+        reports.setdefault((m.trial, m.t), {}).setdefault(m.hub, m)
+    quiet = {(trial, t, h) for (trial, t), of in reports.items() for h, m in of.items()
+             if not m.idle and h not in m.absent}
+    spoke = {(m.trial, m.t, m.hub) for kind in (wire.ProposalMsg, wire.HubStatusMsg) for _, m in rec.of(kind)}
+    assert quiet and spoke and not quiet & spoke
+    graph = recorded["config"].comm_schedule()
+    for of in reports.values():
+        _, busy = busy_peers([m.core() for m in of.values()], graph)
+        assert {h: m.busy for h, m in of.items()} == {h: busy.get(h, ()) for h in of}
+
+
 def test_ctrl_c_stops_every_process(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "comms.cli", "run", "--realtime", "0.05", "--logs", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
