@@ -33,15 +33,13 @@ class CentralPlanner:
 
     def proposals(self, reports: list[TickReport]) -> list[Proposal]:
         """The tick's plan as one proposal per hub; the fleet's whole planning time is booked on the
-        first hub with an idle drone (the first, if none has), so that a step's time (the sum over
-        hubs) is the planner's also where hubs without idle drones say nothing (on a bus)."""
+        first hub, so that a step's time (the sum over hubs) is the planner's."""
         started = time.perf_counter()
         dispatches, _ = self.plan(reports)
         planning = time.perf_counter() - started
         t = reports[0].t
-        booked = next((r.hub for r in reports if r.idle), reports[0].hub)
-        return [Proposal(t, 1, h, choices, False, planning if h == booked else 0.0)
-                for h, choices in sorted(dispatches.items())]
+        return [Proposal(t, 1, h, choices, False, planning if i == 0 else 0.0)
+                for i, (h, choices) in enumerate(sorted(dispatches.items()))]
 
     def plan(self, reports: list[TickReport]) -> tuple[dict[int, tuple[tuple[int, int], ...]], int]:
         """Every hub's dispatches for this tick, and the rounds used."""

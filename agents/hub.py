@@ -42,14 +42,6 @@ _NOBODY: frozenset[int] = frozenset()
 Choices = tuple[tuple[int, int], ...]
 
 
-def speaks(report: TickReport) -> bool:
-    """Whether a hub says anything at the report's tick on a bus: one with no idle drone takes no turn
-    and publishes nothing (its proposals would be empty in every round; the world waits for none, and
-    its observers' reports name it busy), unless the world counts it out: then it speaks, to be heard
-    alive and let back in."""
-    return bool(report.idle) or report.hub in report.absent
-
-
 class Hub:
     def __init__(self, hub: int, scenario: Scenario, graph: nx.DiGraph | CommSchedule, policy: Policy,
                  schedule: TurnSchedule, spread: Spread, ties: TieRule = TieRule(),
@@ -79,8 +71,9 @@ class Hub:
         self._hub_columns: dict[int, np.ndarray] = {}  # n -> read-only (n,) of this hub
         self._plannable: bool | None = None  # whether this tick has an idle drone and an available package
         self._absent: frozenset[int] = frozenset()  # observed hubs out of this tick (dead or silent)
+        self._quiet: frozenset[int] = frozenset()  # observed hubs that cannot plan this tick: no proposal
         self.last_round = 0  # the last round this hub took its turn in, this tick
-        self.speaks = False  # whether it says anything this tick on a bus (:func:`speaks`)
+        self.speaks = True  # whether it takes turns this tick (:meth:`told_quiet`)
         self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
@@ -103,15 +96,15 @@ class Hub:
         self._absent = frozenset(report.absent) if report.absent else _NOBODY
         self._cols = None
         self._plannable = None
+        self._quiet = _NOBODY
         self.last_round = 0
-        self.speaks = speaks(report)
+        self.speaks = True
         return self.status(report)
 
     def status(self, report: TickReport) -> HubStatus | None:
         """The status to publish with this report, if the policy reads statuses (only one that plans
-        for peers does: the others would only pay for the messages) and the hub has an idle drone (a
-        hub without is named busy to its observers, who read it as no idle drone)."""
-        if not self.policy.plans_for_peers or not report.idle:
+        for peers does: the others would only pay for the messages)."""
+        if not self.policy.plans_for_peers:
             return None
         return HubStatus(t=report.t, hub=self.hub, idle=report.idle)
 
@@ -176,14 +169,24 @@ class Hub:
         if t == self.t:
             self._absent = self._absent | frozenset(absent)
 
+    def told_quiet(self, t: int, quiet) -> None:
+        """The world's word that these hubs (this one perhaps among them) cannot plan at tick t: no
+        idle drone, or no package they know open and not attempted. Their proposals would be empty in
+        every round, so they take no turn and no turn waits for them (a peer's status, and its idle
+        drones for a policy that plans for peers, still count); a hub the world counts out takes its
+        turns all the same, to be heard alive and let back in."""
+        if t == self.t:
+            self._quiet = frozenset(quiet) - {self.hub}
+            self.speaks = self.hub not in quiet or self.hub in self._absent
+
     def _read(self, t: int, r: int) -> dict[int, tuple[int, int]]:
-        """For each observed hub, which (hub, round) proposal this turn reads (absent: none yet)."""
+        """For each observed hub, which (hub, round) proposal this turn reads (absent or quiet: none)."""
         _, place = self._schedule.positions(t, r)
         me = place[self.hub]
-        absent = self._absent
+        absent, quiet = self._absent, self._quiet
         reads = {}
         for g in self._peers:
-            if g in absent:
+            if g in absent or g in quiet:
                 continue
             if place[g] < me:
                 reads[g] = (g, r)

@@ -3,13 +3,12 @@
 It hears only what the router lets its credentials hear (its own tick reports, each with the previous
 tick's commit, the world's round messages, the observed hubs' status and proposals), feeds the
 messages to the same ``Hub`` the in-process runner uses, and takes its turn as soon as
-:meth:`Hub.ready` says everything that turn reads has arrived. At a tick at which it has no idle drone
-it says nothing (:func:`agents.hub.speaks`), and waits for none of the observed hubs its report names
-busy. All messages are handled on the one
-subscriber thread, in arrival order. Under a graph schedule it publishes on the keys of the tick's
-period, and the router lets it hear what the graph in force allows. Messages it may not read yet (of
-the next trial, or a peer's ahead of a restarted hub's first report) are held, a few per key, and
-read when they may be.
+:meth:`Hub.ready` says everything that turn reads has arrived. At a tick at which the world says it
+cannot plan it takes no turn, and it waits for the proposals of none of the observed hubs its report
+names so (:meth:`Hub.told_quiet`). All messages are handled on the one subscriber thread, in arrival
+order. Under a graph schedule it publishes on the keys of the tick's period, and the router lets it
+hear what the graph in force allows. Messages it may not read yet (of the next trial, or a peer's
+ahead of a restarted hub's first report) are held, a few per key, and read when they may be.
 """
 
 from __future__ import annotations
@@ -102,13 +101,13 @@ class HubNode:
             first = hub.t < 0
             report = msg.core()
             status = hub.on_report(report)
-            hub.excuse(report.t, msg.busy)
+            hub.told_quiet(report.t, msg.quiet)
             self.round = 1
             if status is not None:
                 self.node.publish(keys.status_in(self.hub_id, self._period(status.t)),
                                   wire.HubStatusMsg.of(trial, status))
             if self.global_view:
-                self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(trial, report))
+                self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(trial, report, quiet=msg.quiet))
             if first and self._early:
                 self._release()
         elif isinstance(msg, (wire.HubStatusMsg, wire.ProposalMsg)):

@@ -3,8 +3,8 @@
 The one deliberately centralised role: it hears what every hub senses (``P/hub/*/sensed``: the new
 packages in the hub's region and its idle drones), plans for the whole fleet with
 :class:`agents.central.CentralPlanner` (what the in-process runner uses), and answers each hub on
-``P/planner/to/<h>`` with its drones' dispatches (none to a hub that says nothing at the tick:
-:func:`agents.hub.speaks`). Allowed only under the complete graph.
+``P/planner/to/<h>`` with its drones' dispatches (none to a hub that takes no turn at the tick:
+:func:`comms.bus.wire.speaks`). Allowed only under the complete graph.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import queue
 import zenoh
 
 from agents import setup
-from agents.hub import speaks
 from comms.bus import wire
 from comms.bus.acl import PLANNER
 from comms.bus.node import Node
@@ -59,10 +58,13 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
                 tick = sensed.setdefault(msg.t, {})
                 tick.setdefault(msg.hub, msg)
                 if len(tick) == n_hubs:
-                    reports = [tick[h].core() for h in sorted(tick)]
-                    for p in planner.proposals(reports):
-                        if not speaks(reports[p.hub - 1]):
-                            continue  # its drones are all away: it says nothing this tick, nobody waits for it
+                    proposals = planner.proposals([tick[h].core() for h in sorted(tick)])
+                    # none to a hub that cannot plan: it takes no turn, nobody waits for it; the fleet's
+                    # planning time goes with the first that is sent (a step's time is the sum over hubs)
+                    spoken = [p for p in proposals if wire.speaks(tick[p.hub])]
+                    if spoken:
+                        spoken[0] = spoken[0]._replace(planning_s=sum(p.planning_s for p in proposals))
+                    for p in spoken:
                         node.publish(node.keys.plan(p.hub), wire.PlanMsg(
                             trial=trial, t=p.t, hub=p.hub, choices=p.choices, planning_s=p.planning_s))
                     del sensed[msg.t]

@@ -92,16 +92,36 @@ class Liveness:
             return back
 
 
-def busy_peers(reports: list[TickReport], graph: CommSchedule) -> tuple[set[int], dict[int, tuple[int, ...]]]:
-    """The hubs with no idle drone at the reports' tick, and for each hub those of them it observes
-    then: they take no turn and say nothing in the tick (:func:`agents.hub.speaks`), since their
-    proposals would be empty in every round, so neither the world nor an observer waits for them (an
-    observer would have learnt as much from their empty proposals)."""
-    busy = {r.hub for r in reports if not r.idle}
-    if not busy:
-        return busy, {}
-    period = graph.period(reports[0].t)
-    return busy, {r.hub: tuple(sorted(busy & graph.observed(r.hub, period))) for r in reports}
+class Quiet:
+    """Which hubs cannot plan at a tick, as far as the world knows from the reports it sends them: no
+    idle drone, or none of the packages it was sent still open and not reported attempted to it (a
+    hub's information set holds at most those). Such a hub's proposals would be empty in every round:
+    it takes no turn in the tick (:func:`wire.speaks`), the world does not wait for it, and the
+    reports of its observers name it, so that no turn waits for it either (an observer would have
+    learnt as much from its empty proposals)."""
+
+    def __init__(self, graph: CommSchedule, hubs: list[int]) -> None:
+        self._graph = graph
+        self._open: dict[int, dict[int, float]] = {h: {} for h in hubs}  # hub -> package -> deadline
+
+    def tick(self, reports: list[TickReport]) -> tuple[set[int], dict[int, tuple[int, ...]]]:
+        """The reports' tick's quiet hubs, and for each hub those among itself and the hubs it observes."""
+        t = reports[0].t
+        quiet = set()
+        for r in reports:
+            book = self._open[r.hub]
+            for task in r.new_tasks:
+                book[task.id] = task.deadline
+            for k in r.attempted:
+                book.pop(k, None)
+            for k in [k for k, deadline in book.items() if deadline < t]:
+                del book[k]
+            if not r.idle or not book:
+                quiet.add(r.hub)
+        if not quiet:
+            return quiet, {}
+        period = self._graph.period(t)
+        return quiet, {r.hub: tuple(sorted(quiet & (self._graph.observed(r.hub, period) | {r.hub}))) for r in reports}
 
 
 def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
@@ -115,8 +135,8 @@ def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
 class ZenohTransport:
     """Lockstep over Zenoh, robust to dead, silent and restarted hubs and to a router restart:
 
-    - a hub with no idle drone at a tick says nothing in it: the world and its observers (told by
-      the ``busy`` field) do not wait for it (:func:`busy_peers`);
+    - a hub that cannot plan at a tick takes no turn in it: the world and its observers (told by
+      the ``quiet`` field) do not wait for it (:class:`Quiet`);
     - a hub without a liveliness token, or silent past ``round_timeout``, is out of the tick: the
       world and the other hubs (told by the ``absent`` field) stop waiting for it; its idle drones
       wait, its drones in flight still land and deliver (that is the world's physics);
@@ -154,7 +174,8 @@ class ZenohTransport:
         self._since = time.monotonic()  # when the current round began
         self._started = time.monotonic()
         self.absent: set[int] = set()
-        self._busy: set[int] = set()  # hubs with no idle drone this tick: not waited for
+        self._quiet = Quiet(self.graph, self.hubs)
+        self._quiet_now: set[int] = set()  # hubs that cannot plan this tick: not waited for
         self._silent: set[int] = set()
         self._resync: set[int] = set()
         self._reports: list[wire.TickReportMsg] = []
@@ -227,16 +248,17 @@ class ZenohTransport:
         if gone:
             self._note(f"hub(s) {sorted(gone)} gone at tick {t}")
         self.absent = dead | self._silent
-        self._busy, busy = busy_peers(reports, self.graph)
-        absent = tuple(sorted(self.absent))
-        msgs = []
+        sent = []
         for report in reports:
             h = report.hub
             if h in self._resync and h not in self.absent:
                 report = self.world.resync(report)
                 self._resync.discard(h)
-            msgs.append(wire.TickReportMsg.of(self.trial, report._replace(absent=absent), previous=self._previous,
-                                              busy=busy.get(h, ())))
+            sent.append(report)
+        self._quiet_now, quiet = self._quiet.tick(sent)
+        absent = tuple(sorted(self.absent))
+        msgs = [wire.TickReportMsg.of(self.trial, report._replace(absent=absent), previous=self._previous,
+                                      quiet=quiet.get(report.hub, ())) for report in sent]
         self._reports = msgs
         self._send_reports()
 
@@ -251,7 +273,7 @@ class ZenohTransport:
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         started = last = time.monotonic()
         seen = 0
-        hubs = set(self.hubs) - self._busy
+        hubs = set(self.hubs) - self._quiet_now
         while True:
             if self._stop.is_set():
                 raise Stopped

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from agents import setup
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import busy_peers, impossible
+from comms.bus.world_node import Quiet, impossible
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.comm_schedule import CommSchedule
@@ -101,14 +101,14 @@ class RecordedDecisions:
 
     def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings, graph: CommSchedule) -> None:
         self._run = run
-        self._graph = graph
+        self._quiet = Quiet(graph, list(range(1, world.n_hubs + 1)))
         self._trial = trial
         self._world = world
         self._findings = findings
         self._hubs = range(1, world.n_hubs + 1)
         self._sent: dict[int, set[int]] = {h: set() for h in self._hubs}  # packages reported to each hub
         self._absent: frozenset[int] = frozenset()  # out of the tick from its start
-        self._busy: set[int] = set()  # no idle drone at the tick: no proposal read (the world reads none)
+        self._quiet_now: set[int] = set()  # cannot plan at the tick: no proposal read (the world reads none)
         self._commit: tuple[Recorded, wire.CommitMsg] | None = None
 
     def send_reports(self, reports: list[TickReport]) -> None:
@@ -118,25 +118,31 @@ class RecordedDecisions:
             if trial in self._run.results or t == 0:
                 raise Divergence(f"no commit recorded for trial {trial}, tick {t}")
             raise _Ended
-        self._busy, busy = busy_peers(reports, self._graph)
+        sent = []
         for r in reports:
             found = self._run.ticks.get((trial, t, r.hub))
             if found is None:
                 raise Divergence(f"no report recorded for hub {r.hub} at trial {trial}, tick {t}")
             rec_msg, msg = found
-            # the busy peers named must have no idle drone and be observed; a recording made before
-            # reports named them names none (naming fewer only makes a hub wait for empty proposals)
-            told = msg.busy if set(msg.busy) <= set(busy.get(r.hub, ())) else busy.get(r.hub, ())
-            expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous, busy=told)
+            expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous,
+                                             quiet=msg.quiet)
             if msg != expected:  # a resync after the hub came back: everything it senses and may know now
                 r = self._world.resync(r)
                 expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous,
-                                                 busy=told)
+                                                 quiet=msg.quiet)
             if msg != expected:
                 raise Divergence(f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
                                  f"but the world sends {expected.model_dump_json()[:300]}")
             self._sent[r.hub] |= {k.id for k in r.new_tasks}
             self._absent = frozenset(msg.absent)
+            sent.append((rec_msg, msg, r))
+        self._quiet_now, quiet = self._quiet.tick([r for _, _, r in sent])
+        for rec_msg, msg, r in sent:
+            # the hubs named quiet must be ones that cannot plan; a recording made before reports named
+            # them names none (naming fewer only makes a hub wait for empty proposals)
+            if not set(msg.quiet) <= set(quiet.get(r.hub, ())):
+                raise Divergence(f"{_where(rec_msg, trial, t)}: recorded quiet hubs {list(msg.quiet)}, but of "
+                                 f"those hub {r.hub} may know of, only {list(quiet.get(r.hub, ()))} cannot plan")
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         assert self._commit is not None
@@ -145,7 +151,7 @@ class RecordedDecisions:
         absent = frozenset(commit.absent) if last else self._absent
         # decisions only: a recorded planning time is a hub's claim (the world bounded it by what it
         # measured; a forged one could even overflow the step's sum)
-        out = absent | self._busy
+        out = absent | self._quiet_now
         heard = {h: p.core()._replace(planning_s=0.0) for h in self._hubs
                  if h not in out and (p := self._run.proposals.get((self._trial, t, h, r))) is not None}
         if last:  # the tick's dispatches

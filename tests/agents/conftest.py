@@ -1,15 +1,15 @@
 import pytest
 
 from agents.hub import Hub
-from comms.bus.world_node import busy_peers
+from comms.bus.world_node import Quiet
 from comms.local import HubsInProcess
 
 
 def deliver_every_message(monkeypatch):
     """The in-process transport as hub processes run it: every hub takes every report, is told which
-    observed hubs are busy (no idle drone) as the world's reports on Zenoh tell it, takes its turn in
-    every round unless it has no idle drone (then it says nothing), and hears every proposal and
-    status of the hubs it observes, empty ones too."""
+    hubs cannot plan as the world's reports on Zenoh tell it (:class:`Quiet`), takes its turn in every
+    round unless it is one of them, and hears every proposal and status of the hubs it observes,
+    empty ones too."""
 
     def deliver(transport, proposal):
         for hub in transport._observers[proposal.hub]:
@@ -22,9 +22,11 @@ def deliver_every_message(monkeypatch):
 
     def send_reports(transport, reports, original=HubsInProcess.send_reports):
         original(transport, reports)
-        _, busy = busy_peers(reports, transport._comm)
+        if "quiet" not in transport.__dict__:
+            transport.quiet = Quiet(transport._comm, sorted(transport._hubs))
+        _, quiet = transport.quiet.tick(reports)
         for hub in transport._took:
-            hub.excuse(hub.t, busy.get(hub.hub, ()))
+            hub.told_quiet(hub.t, quiet.get(hub.hub, ()))
         transport._planning = {hub.hub: hub for hub in transport._took if hub.speaks}
 
     monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)

@@ -36,26 +36,29 @@ def test_a_hub_hears_exactly_the_hubs_it_observes_at_each_tick(policy, monkeypat
     for name in ("on_proposal", "on_status"):
         original = getattr(Hub, name)
 
-        def spy(self, msg, original=original):
-            heard.append((self.hub, msg.hub, msg.t))
+        def spy(self, msg, original=original, name=name):
+            heard.append((self.hub, msg.hub, msg.t, name))
             return original(self, msg)
         monkeypatch.setattr(Hub, name, spy)
-    idle_at = set()  # (hub, t) with an idle drone
+    plannable = set()  # (hub, t) with an idle drone and a package to send it to
     on_report = Hub.on_report
 
     def reported(self, report):
-        if report.idle:
-            idle_at.add((report.hub, report.t))
-        return on_report(self, report)
+        status = on_report(self, report)
+        if self.can_plan(report.t):
+            plannable.add((report.hub, report.t))
+        return status
     monkeypatch.setattr(Hub, "on_report", reported)
     result = run_episode(config, 0)
     assert result.gammas == comm.gammas(50) and result.gammas[7] == 5 and result.gammas[40] == 2
-    assert all(sender in comm.observed(receiver, comm.period(t)) and (sender, t) in idle_at
-               for receiver, sender, t in heard)
-    for p in comm.periods:  # and every edge in force whose observed hub had an idle drone carried something
-        carried = {(r, s) for r, s, t in heard if p.start <= t < p.end}
-        assert carried == {(r, s) for r, s in p.graph.edges if any((s, t) in idle_at for t in range(p.start, p.end))}
-    assert not any((h, t) in idle_at for h in comm.hubs for t in range(7, 15))  # ring's period: all drones away
+    assert all(sender in comm.observed(receiver, comm.period(t)) for receiver, sender, t, _ in heard)
+    # a hub that cannot plan proposes nothing
+    assert all((sender, t) in plannable for _, sender, t, name in heard if name == "on_proposal")
+    for p in comm.periods:  # and every edge in force whose observed hub could plan carried something
+        carried = {(r, s) for r, s, t, _ in heard if p.start <= t < p.end}
+        planned = {(r, s) for r, s in p.graph.edges if any((s, t) in plannable for t in range(p.start, p.end))}
+        assert planned <= carried <= set(p.graph.edges)
+    assert not any((h, t) in plannable for h in comm.hubs for t in range(7, 15))  # ring's period: all drones away
     assert result.outcomes != run_episode(load_config(policy=policy, **SHORT), 0).outcomes
 
 

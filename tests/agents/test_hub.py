@@ -75,13 +75,12 @@ def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch,
 
 
 def _counted(monkeypatch, config):
-    calls = {"on_report": 0, "take_turn": 0, "on_proposal": 0, "idle": 0}  # idle: reports with an idle drone
-    for name in ("on_report", "take_turn", "on_proposal"):
+    calls = {"on_report": 0, "take_turn": 0, "on_proposal": 0}
+    for name in calls:
         original = getattr(Hub, name)
 
         def spy(hub, *args, name=name, original=original):
             calls[name] += 1
-            calls["idle"] += name == "on_report" and bool(args[0].idle)
             return original(hub, *args)
         monkeypatch.setattr(Hub, name, spy)
     result = run_episode(config, 1)
@@ -101,9 +100,10 @@ def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch
         as_hub_processes(m)
         full, full_calls = _counted(m, config)
     assert repr(lean) == repr(full)  # repr: an undelivered package's time is nan
-    # a hub process takes a turn in every round of every tick at which it has an idle drone
-    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] >= full_calls["idle"] > 0
-    assert lean_calls["on_report"] < full_calls["on_report"] and lean_calls["take_turn"] < full_calls["take_turn"]
+    # hub processes take turns exactly where the in-process hubs do: the world's quiet hubs are
+    # exactly those that cannot plan when every hub takes every report
+    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
+    assert lean_calls["on_report"] < full_calls["on_report"]
     assert lean_calls["on_proposal"] <= full_calls["on_proposal"] / 2
 
 

@@ -190,6 +190,7 @@ def test_a_seeded_world_counts_a_live_hub_dead_only_after_its_token_vanishes():
     assert live.alive == {1, 2, 3, 4, 5} and live.dead() == set()
 
 
+
 class Publishing(FakeNode):
     def __init__(self, keys):
         super().__init__(keys)
@@ -199,37 +200,64 @@ class Publishing(FakeNode):
         self.published.append((key, msg))
 
 
-def _busy_tick():
-    """Hungarian on the ring (hub 2 observes 1 and 3, and reads their statuses); tick 0's reports,
-    hubs 1 and 3 with no idle drone."""
+def _quiet_tick(policy, busy=(1, 3)):
+    """Tick 0 on the ring (hub h observes h - 1 and h + 1), the hubs ``busy`` with no idle drone; the
+    world's quiet hubs and what it tells each hub of them."""
     from agents import setup
+    from comms.bus.world_node import Quiet
 
-    config = load(policy="hungarian", **CONFIG)
-    reports = [r._replace(idle=()) if r.hub in (1, 3) else r for r in setup.world(config, 0).begin_tick(0)]
-    return config, reports
+    config = load(policy=policy, **CONFIG)
+    reports = [r._replace(idle=()) if r.hub in busy else r for r in setup.world(config, 0).begin_tick(0)]
+    quiet, told = Quiet(config.comm_schedule(), [1, 2, 3, 4, 5]).tick(reports)
+    return config, reports, quiet, told
 
 
-def _hub_process(config, hub, report, busy):
+def _hub_process(config, hub, report, quiet, before=()):
+    """What a hub process publishes on this report (after the messages ``before``)."""
     from comms.bus import wire
     from comms.bus.hub_node import HubNode
 
     node = Publishing(wire.Keys("r"))
     shell = HubNode(node, config, hub)
     shell.handle(node.keys.start, wire.EpisodeStart(trial=0, horizon=config.horizon))
-    shell.handle(node.keys.tick(hub), wire.TickReportMsg.of(0, report, busy=busy))
+    for key, msg in before:
+        shell.handle(key, msg)
+    shell.handle(node.keys.tick(hub), wire.TickReportMsg.of(0, report, quiet=quiet))
     return [type(m).__name__ for _, m in node.published]
 
 
-def test_a_hub_process_without_idle_drones_says_nothing_and_its_observer_waits_for_none_of_it():
-    from comms.bus.world_node import busy_peers
+def test_a_hub_process_that_cannot_plan_takes_no_turn_and_its_observer_waits_for_none_of_it():
+    from comms.bus import wire
 
-    config, reports = _busy_tick()
-    _, busy = busy_peers(reports, config.comm_schedule())
-    assert busy[2] == (1, 3) and busy[4] == (3,) and busy[1] == ()
-    assert _hub_process(config, 1, reports[0], busy[1]) == []
-    assert _hub_process(config, 1, reports[0]._replace(absent=(1,)), ()) == ["ProposalMsg"]  # counted out: heard
-    assert _hub_process(config, 2, reports[1], busy[2]) == ["HubStatusMsg", "ProposalMsg"]
-    assert _hub_process(config, 2, reports[1], ()) == ["HubStatusMsg"]  # untold, it would wait for hubs 1 and 3
+    config, reports, quiet, told = _quiet_tick("ibr")
+    assert {1, 3} <= quiet and set(told[2]) == {1, 2, 3} & quiet and 1 in told[1]
+    assert _hub_process(config, 1, reports[0], told[1]) == []
+    assert _hub_process(config, 1, reports[0]._replace(absent=(1,)), told[1]) == ["ProposalMsg"]  # counted out
+    assert _hub_process(config, 2, reports[1], told[2]) == ([] if 2 in quiet else ["ProposalMsg"])
+    # a hub that can plan, the others without idle drones, a peer of it before it in the turn order:
+    # told, it does not wait for that peer's proposal
+    order = setup_schedule(config).hub_order(0, 1)
+    for h in reversed(order):
+        config, reports, quiet, told = _quiet_tick("ibr", busy=set(order) - {h})
+        if h not in quiet and any(order.index(g) < order.index(h) for g in (h % 5 + 1, (h - 2) % 5 + 1)):
+            break
+    assert h not in quiet and len(told[h]) == 2
+    assert _hub_process(config, h, reports[h - 1], told[h]) == ["ProposalMsg"]
+    assert _hub_process(config, h, reports[h - 1], ()) == []  # untold, it would wait for that peer's proposal
+    # a policy that plans for peers still reads a quiet peer's status (and its idle drones, if any)
+    config, reports, quiet, told = _quiet_tick("hungarian")
+    statuses = [(wire.Keys("r").status(g), wire.HubStatusMsg(trial=0, t=0, hub=g, idle=reports[g - 1].idle))
+                for g in (1, 3)]
+    assert _hub_process(config, 1, reports[0], told[1]) == ["HubStatusMsg"]
+    if 2 not in quiet:
+        assert _hub_process(config, 2, reports[1], told[2]) == ["HubStatusMsg"]  # waits for its peers' statuses
+        assert _hub_process(config, 2, reports[1], told[2], statuses) == ["HubStatusMsg", "ProposalMsg"]
+
+
+def setup_schedule(config):
+    from agents import setup
+
+    return setup.schedule(config, config.comm_schedule(), 0)
 
 
 class Alive:
@@ -243,20 +271,21 @@ class Alive:
         return set()
 
 
-def test_the_world_waits_for_no_hub_without_idle_drones_and_names_them_to_their_observers():
+def test_the_world_waits_for_no_hub_that_cannot_plan_and_names_it_to_itself_and_its_observers():
     import threading
 
     from agents import setup
     from comms.bus import wire
     from comms.bus.world_node import ZenohTransport
 
-    config, reports = _busy_tick()
+    config, reports, quiet, told = _quiet_tick("ibr")
     node = Publishing(wire.Keys("r"))
     transport = ZenohTransport(node, liveness=Alive(), config=config, trial=0, world=setup.world(config, 0),
                                round_timeout=0.5, stop=threading.Event())
     transport.send_reports(reports)
-    assert {m.hub: m.busy for _, m in node.published} == {1: (), 2: (1, 3), 3: (), 4: (3,), 5: (1,)}
-    for h in (2, 4, 5):
+    assert {m.hub: m.quiet for _, m in node.published} == {h: told.get(h, ()) for h in range(1, 6)}
+    speaking = set(range(1, 6)) - quiet
+    for h in speaking:
         transport.receive(node.keys.proposal(h), wire.ProposalMsg(trial=0, t=0, round=1, hub=h, choices=(),
                                                                    changed=False, planning_s=0.0))
-    assert set(transport.proposals(0, 1)) == {2, 4, 5} and transport.absent == set()  # none counted silent
+    assert set(transport.proposals(0, 1)) == speaking and transport.absent == set()  # none counted silent

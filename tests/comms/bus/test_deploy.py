@@ -144,10 +144,10 @@ def test_mcap_holds_every_kind_with_its_schema_and_the_results(recorded):
     assert early and early <= reported
 
 
-def test_a_hub_without_idle_drones_says_nothing_and_its_observers_are_told(recorded):
-    """In the recording: no proposal or status of a hub at a tick whose report gave it no idle drone
-    (unless the world counted it out), and every report names exactly the busy hubs its hub observes."""
-    from comms.bus.world_node import busy_peers
+def test_a_hub_that_cannot_plan_takes_no_turn_and_its_observers_are_told(recorded):
+    """In the recording: no proposal of a hub at a tick whose report names it quiet (it cannot plan),
+    and every report names exactly the quiet hubs among its hub and those it observes."""
+    from comms.bus.world_node import Quiet
     from comms.recording.read import read
 
     rec = read(recorded["deployment"].mcap)
@@ -155,13 +155,14 @@ def test_a_hub_without_idle_drones_says_nothing_and_its_observers_are_told(recor
     for _, m in rec.of(wire.TickReportMsg):
         reports.setdefault((m.trial, m.t), {}).setdefault(m.hub, m)
     quiet = {(trial, t, h) for (trial, t), of in reports.items() for h, m in of.items()
-             if not m.idle and h not in m.absent}
-    spoke = {(m.trial, m.t, m.hub) for kind in (wire.ProposalMsg, wire.HubStatusMsg) for _, m in rec.of(kind)}
-    assert quiet and spoke and not quiet & spoke
-    graph = recorded["config"].comm_schedule()
-    for of in reports.values():
-        _, busy = busy_peers([m.core() for m in of.values()], graph)
-        assert {h: m.busy for h, m in of.items()} == {h: busy.get(h, ()) for h in of}
+             if h in m.quiet and h not in m.absent}
+    proposed = {(m.trial, m.t, m.hub) for _, m in rec.of(wire.ProposalMsg)}
+    assert quiet and proposed and not quiet & proposed
+    config = recorded["config"]
+    world = Quiet(config.comm_schedule(), list(range(1, config.depots + 1)))
+    for _, of in sorted(reports.items()):
+        _, told = world.tick([of[h].core() for h in sorted(of)])
+        assert {h: m.quiet for h, m in of.items()} == {h: told.get(h, ()) for h in of}
 
 
 def test_ctrl_c_stops_every_process(tmp_path):
