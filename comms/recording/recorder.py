@@ -4,9 +4,11 @@ One channel per key expression, each with the JSON schema of its pydantic model 
 ``jsonschema``, messages ``json``); log time is when the recorder received the message, publish
 time the router's timestamp. The subscriber callback only queues; one writer thread owns the
 ``mcap`` writer (it is not thread-safe). Small chunks keep what a crash loses small; SIGINT/SIGTERM
-drain the queue and finish the file (summary and footer). Messages that fail validation are still
-recorded, raw, on their key with the encoding ``application/octet-stream``: the record hides nothing,
-but keeps only the first :data:`RAW_KEEP` bytes of such a payload (how many were cut is counted).
+drain the queue and finish the file (summary and footer), once nothing arrived for :data:`SETTLE_S`
+(the run stops the other roles first: what they sent last may still be on its way). Messages that
+fail validation are still recorded, raw, on their key with the encoding ``application/octet-stream``:
+the record hides nothing, but keeps only the first :data:`RAW_KEEP` bytes of such a payload (how many
+were cut is counted).
 
 The queue between the callback and the writer is bounded in bytes (:data:`QUEUE_BYTES`): when the
 writer falls that far behind, the callback waits, which slows what the router delivers (blocking
@@ -37,6 +39,8 @@ CHUNK_SIZE = 64 * 1024
 RAW = wire.RAW
 RAW_KEEP = 4096
 QUEUE_BYTES = 32 << 20
+SETTLE_S = 0.3  # quiet time before a stopped recorder closes its subscription (at most SETTLE_MAX_S)
+SETTLE_MAX_S = 3.0
 
 
 class McapSink:
@@ -129,7 +133,10 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
     pending = BoundedQueue(QUEUE_BYTES)
     cut = {"raw": 0, "raw_bytes_cut": 0}
 
+    heard = [time.monotonic()]  # when the last message arrived
+
     def receive(sample: zenoh.Sample) -> None:
+        heard[0] = time.monotonic()
         now = time.time_ns()
         payload = sample.payload.to_bytes()
         if len(payload) > wire.MAX_PAYLOAD:  # rejected unread: keep its head only, before it is queued
@@ -166,6 +173,9 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
         print(f"recorder: writing {out}", flush=True)
         while not stop.wait(0.2):
             pass
+        stopped = time.monotonic()
+        while time.monotonic() - heard[0] < SETTLE_S and time.monotonic() - stopped < SETTLE_MAX_S:
+            time.sleep(0.05)
         subscriber.undeclare()
         return 0
     finally:
