@@ -25,6 +25,7 @@ from comms.bus import wire
 from comms.bus.acl import WORLD, hub_role
 from comms.bus.node import Node
 from world.clock import run_world
+from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.viz import hubs_geojson, map_geojson
@@ -91,6 +92,38 @@ class Liveness:
             return back
 
 
+class Quiet:
+    """Which hubs cannot plan at a tick, as far as the world knows from the reports it sends them: no
+    idle drone, or none of the packages it was sent still open and not reported attempted to it (a
+    hub's information set holds at most those). Such a hub's proposals would be empty in every round:
+    it takes no turn in the tick (:func:`wire.speaks`), the world does not wait for it, and the
+    reports of its observers name it, so that no turn waits for it either (an observer would have
+    learnt as much from its empty proposals)."""
+
+    def __init__(self, graph: CommSchedule, hubs: list[int]) -> None:
+        self._graph = graph
+        self._open: dict[int, dict[int, float]] = {h: {} for h in hubs}  # hub -> package -> deadline
+
+    def tick(self, reports: list[TickReport]) -> tuple[set[int], dict[int, tuple[int, ...]]]:
+        """The reports' tick's quiet hubs, and for each hub those among itself and the hubs it observes."""
+        t = reports[0].t
+        quiet = set()
+        for r in reports:
+            book = self._open[r.hub]
+            for task in r.new_tasks:
+                book[task.id] = task.deadline
+            for k in r.attempted:
+                book.pop(k, None)
+            for k in [k for k, deadline in book.items() if deadline < t]:
+                del book[k]
+            if not r.idle or not book:
+                quiet.add(r.hub)
+        if not quiet:
+            return quiet, {}
+        period = self._graph.period(t)
+        return quiet, {r.hub: tuple(sorted(quiet & (self._graph.observed(r.hub, period) | {r.hub}))) for r in reports}
+
+
 def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
     """Why the world never takes this proposal (None: it may): drones not its hub's, or one twice."""
     drones = [d for d, _ in msg.choices]
@@ -102,6 +135,8 @@ def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
 class ZenohTransport:
     """Lockstep over Zenoh, robust to dead, silent and restarted hubs and to a router restart:
 
+    - a hub that cannot plan at a tick takes no turn in it: the world and its observers (told by
+      the ``quiet`` field) do not wait for it (:class:`Quiet`);
     - a hub without a liveliness token, or silent past ``round_timeout``, is out of the tick: the
       world and the other hubs (told by the ``absent`` field) stop waiting for it; its idle drones
       wait, its drones in flight still land and deliver (that is the world's physics);
@@ -139,6 +174,8 @@ class ZenohTransport:
         self._since = time.monotonic()  # when the current round began
         self._started = time.monotonic()
         self.absent: set[int] = set()
+        self._quiet = Quiet(self.graph, self.hubs)
+        self._quiet_now: set[int] = set()  # hubs that cannot plan this tick: not waited for
         self._silent: set[int] = set()
         self._resync: set[int] = set()
         self._reports: list[wire.TickReportMsg] = []
@@ -211,14 +248,17 @@ class ZenohTransport:
         if gone:
             self._note(f"hub(s) {sorted(gone)} gone at tick {t}")
         self.absent = dead | self._silent
-        msgs = []
+        sent = []
         for report in reports:
             h = report.hub
             if h in self._resync and h not in self.absent:
                 report = self.world.resync(report)
                 self._resync.discard(h)
-            msgs.append(wire.TickReportMsg.of(self.trial, report._replace(absent=tuple(sorted(self.absent))),
-                                              previous=self._previous))
+            sent.append(report)
+        self._quiet_now, quiet = self._quiet.tick(sent)
+        absent = tuple(sorted(self.absent))
+        msgs = [wire.TickReportMsg.of(self.trial, report._replace(absent=absent), previous=self._previous,
+                                      quiet=quiet.get(report.hub, ())) for report in sent]
         self._reports = msgs
         self._send_reports()
 
@@ -233,11 +273,12 @@ class ZenohTransport:
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         started = last = time.monotonic()
         seen = 0
+        hubs = set(self.hubs) - self._quiet_now
         while True:
             if self._stop.is_set():
                 raise Stopped
             with self._cv:
-                if not self._spoke and len(self._heard) == seen and set(self.hubs) - self.absent - set(self._heard):
+                if not self._spoke and len(self._heard) == seen and hubs - self.absent - set(self._heard):
                     self._cv.wait(0.05)
                 heard = dict(self._heard)
                 spoke, self._spoke = self._spoke, set()
@@ -245,8 +286,8 @@ class ZenohTransport:
                     self._note(f"hub {h} speaks again at tick {t}: resync")
                     self._silent.discard(h)
                     self._resync.add(h)
-            if not set(self.hubs) - self.absent - set(heard):
-                return {h: p for h, p in heard.items() if h not in self.absent}
+            if not hubs - self.absent - set(heard):
+                return {h: p for h, p in heard.items() if h in hubs and h not in self.absent}
             now = time.monotonic()
             if len(heard) > seen:
                 seen, last = len(heard), now
@@ -254,7 +295,7 @@ class ZenohTransport:
             dead = self.liveness.dead() - self.absent
             # silence counts from when a hub could last have been heard: not through an outage
             waited = now - max(started, self.liveness.heard_at)
-            late = (set(self.hubs) - self.absent - set(heard)
+            late = (hubs - self.absent - set(heard)
                     if waited > self.round_timeout and self.liveness.alive else set())
             if dead or late:
                 if late:

@@ -100,8 +100,10 @@ def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch
         as_hub_processes(m)
         full, full_calls = _counted(m, config)
     assert repr(lean) == repr(full)  # repr: an undelivered package's time is nan
-    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] >= 5 * config.horizon
-    assert lean_calls["on_report"] < full_calls["on_report"] and lean_calls["take_turn"] < full_calls["take_turn"] / 2
+    # hub processes take turns exactly where the in-process hubs do: the world's quiet hubs are
+    # exactly those that cannot plan when every hub takes every report
+    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
+    assert lean_calls["on_report"] < full_calls["on_report"]
     assert lean_calls["on_proposal"] <= full_calls["on_proposal"] / 2
 
 
