@@ -30,6 +30,7 @@ def deliver_every_message(monkeypatch):
         transport._planning = {hub.hub: hub for hub in transport._took if hub.speaks}
 
     monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)
+    monkeypatch.setattr(HubsInProcess, "at_rest", lambda transport: False)  # no tick passes without them
     monkeypatch.setattr(HubsInProcess, "send_reports", send_reports)
     monkeypatch.setattr(HubsInProcess, "_deliver", deliver)
     monkeypatch.setattr(HubsInProcess, "_deliver_status", deliver_status)
