@@ -105,8 +105,8 @@ class HubsInProcess:
     def at_rest(self) -> bool:
         """Whether no hub can plan at this tick (its reports sent): its proposals are empty, and each
         hub is at rest at any later tick whose report brings nothing new (:meth:`agents.hub.Hub.at_rest`),
-        so such ticks may pass without the hubs (:func:`world.clock.run_world`). A transport that reads
-        every report must not say so."""
+        so such ticks may pass without the hubs (:func:`world.clock.run_world`; :func:`run_episode` lets
+        them, a subclass that must see every tick is run without)."""
         return not self._planning
 
 
@@ -172,21 +172,25 @@ class Episode:
             return FleetInProcess(self.graph, self.hubs(), self.schedule, self.planner())
         return HubsInProcess(self.graph, self.hubs(), self.schedule)
 
-    def run(self, transport: Transport) -> EpisodeResult:
-        """The trial over ``transport``; a fleet planner's answer is final (one round of the world's)."""
+    def run(self, transport: Transport, at_rest: Callable[[], bool] | None = None) -> EpisodeResult:
+        """The trial over ``transport``; a fleet planner's answer is final (one round of the world's).
+        ``at_rest``: :func:`world.clock.run_world`'s, given only by whoever knows the transport takes
+        no tick that passes without it (:func:`run_episode`; one that records or checks every tick
+        is run without)."""
         started = time.perf_counter()
         rounds = 1 if isinstance(transport, FleetInProcess) else self.policy.max_rounds
         result = run_world(self.world, transport, self.config.horizon, rounds,
-                           welfare=setup.step_welfare(self.config, self.world), comm=self.graph,
-                           at_rest=transport.at_rest if isinstance(transport, HubsInProcess) else None)
+                           welfare=setup.step_welfare(self.config, self.world), comm=self.graph, at_rest=at_rest)
         result.wall_time = time.perf_counter() - started
         return result
 
 
 def run_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:
-    """One trial, each hub planning for itself (:meth:`Episode.transport`)."""
+    """One trial, each hub planning for itself (:meth:`Episode.transport`), the ticks at which no hub
+    can plan and nothing new comes passed without the hubs (:meth:`HubsInProcess.at_rest`)."""
     episode = Episode.build(config, trial)
-    return episode.run(episode.transport())
+    transport = episode.transport()
+    return episode.run(transport, at_rest=transport.at_rest)
 
 
 def run_centralized_episode(config: SimulationConfig, trial: int = 0) -> EpisodeResult:

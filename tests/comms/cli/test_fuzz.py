@@ -45,9 +45,6 @@ class Recording(HubsInProcess):
             self.write(self.keys.proposal(p.hub), wire.ProposalMsg.of(self.trial, p))
         return heard
 
-    def at_rest(self):
-        return False  # a recording holds every tick's messages, as the roles publish them
-
     def commit(self, commit):
         self.previous = wire.CommitMsg(trial=self.trial, t=commit.t, rounds=commit.rounds)
         self.write(self.keys.commit, self.previous)
