@@ -32,6 +32,7 @@ from agents.schedule import TurnSchedule
 from agents.ties import TieRule
 from world.comm_schedule import CommSchedule
 from world.messages import Commit, HubStatus, Proposal, TickReport
+from world.quiet import speaks
 from world.scenario import Scenario
 from world.travel import Spread
 
@@ -177,7 +178,7 @@ class Hub:
         turns all the same, to be heard alive and let back in."""
         if t == self.t:
             self._quiet = frozenset(quiet) - {self.hub}
-            self.speaks = self.hub not in quiet or self.hub in self._absent
+            self.speaks = speaks(self.hub, quiet, self._absent)
 
     def _read(self, t: int, r: int) -> dict[int, tuple[int, int]]:
         """For each observed hub, which (hub, round) proposal this turn reads (absent or quiet: none)."""

@@ -4,7 +4,7 @@ The one deliberately centralised role: it hears what every hub senses (``P/hub/*
 packages in the hub's region and its idle drones), plans for the whole fleet with
 :class:`agents.central.CentralPlanner` (what the in-process runner uses), and answers each hub on
 ``P/planner/to/<h>`` with its drones' dispatches (none to a hub that takes no turn at the tick:
-:func:`comms.bus.wire.speaks`). Allowed only under the complete graph.
+:func:`world.quiet.speaks`). Allowed only under the complete graph.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from comms.bus import wire
 from comms.bus.acl import PLANNER
 from comms.bus.node import Node
 from world.config import SimulationConfig
+from world.quiet import speaks
 from world.world import drone_hubs
 
 
@@ -61,7 +62,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, sp
                     proposals = planner.proposals([tick[h].core() for h in sorted(tick)])
                     # none to a hub that cannot plan: it takes no turn, nobody waits for it; the fleet's
                     # planning time goes with the first that is sent (a step's time is the sum over hubs)
-                    spoken = [p for p in proposals if wire.speaks(tick[p.hub])]
+                    spoken = [p for p in proposals if speaks(p.hub, tick[p.hub].quiet, tick[p.hub].absent)]
                     if spoken:
                         spoken[0] = spoken[0]._replace(planning_s=sum(p.planning_s for p in proposals))
                     for p in spoken:

@@ -262,16 +262,10 @@ class TickReportMsg(InTrial[m.TickReport]):
     """The world's report to one hub; it also carries the previous tick's commit, so that a hub that
     missed that message (a router restart) still applies it, and the hubs out of this tick; and of
     this hub and the hubs it observes, those that cannot plan at the tick (``quiet``, see
-    :class:`comms.bus.world_node.Quiet`): they take no turn in it (:func:`speaks`)."""
+    :class:`world.quiet.Quiet`): they take no turn in it (:func:`world.quiet.speaks`)."""
 
     previous: CommitMsg | None = None
     quiet: tuple[HubId, ...] = ()
-
-
-def speaks(msg: TickReportMsg) -> bool:
-    """Whether the hub this report is for takes turns at its tick: unless the world says it cannot
-    plan, or counts it out (then it speaks, to be heard alive and let back in)."""
-    return msg.hub not in msg.quiet or msg.hub in msg.absent
 
 
 class Sensed(TickReportMsg):

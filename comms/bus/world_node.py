@@ -25,9 +25,9 @@ from comms.bus import wire
 from comms.bus.acl import WORLD, hub_role
 from comms.bus.node import Node
 from world.clock import run_world
-from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
+from world.quiet import Quiet
 from world.viz import hubs_geojson, map_geojson
 from world.world import drone_hubs
 
@@ -90,38 +90,6 @@ class Liveness:
         with self._lock:
             back, self.returned = self.returned, set()
             return back
-
-
-class Quiet:
-    """Which hubs cannot plan at a tick, as far as the world knows from the reports it sends them: no
-    idle drone, or none of the packages it was sent still open and not reported attempted to it (a
-    hub's information set holds at most those). Such a hub's proposals would be empty in every round:
-    it takes no turn in the tick (:func:`wire.speaks`), the world does not wait for it, and the
-    reports of its observers name it, so that no turn waits for it either (an observer would have
-    learnt as much from its empty proposals)."""
-
-    def __init__(self, graph: CommSchedule, hubs: list[int]) -> None:
-        self._graph = graph
-        self._open: dict[int, dict[int, float]] = {h: {} for h in hubs}  # hub -> package -> deadline
-
-    def tick(self, reports: list[TickReport]) -> tuple[set[int], dict[int, tuple[int, ...]]]:
-        """The reports' tick's quiet hubs, and for each hub those among itself and the hubs it observes."""
-        t = reports[0].t
-        quiet = set()
-        for r in reports:
-            book = self._open[r.hub]
-            for task in r.new_tasks:
-                book[task.id] = task.deadline
-            for k in r.attempted:
-                book.pop(k, None)
-            for k in [k for k, deadline in book.items() if deadline < t]:
-                del book[k]
-            if not r.idle or not book:
-                quiet.add(r.hub)
-        if not quiet:
-            return quiet, {}
-        period = self._graph.period(t)
-        return quiet, {r.hub: tuple(sorted(quiet & (self._graph.observed(r.hub, period) | {r.hub}))) for r in reports}
 
 
 def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:

@@ -27,12 +27,13 @@ from dataclasses import dataclass, field
 from agents import setup
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import Quiet, impossible
+from comms.bus.world_node import impossible
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
+from world.quiet import Quiet
 from world.results import EpisodeResult
 from world.world import World, drone_hubs
 

@@ -1,8 +1,8 @@
 import pytest
 
 from agents.hub import Hub
-from comms.bus.world_node import Quiet
 from comms.local import HubsInProcess
+from world.quiet import Quiet
 
 
 def deliver_every_message(monkeypatch):

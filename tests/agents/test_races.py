@@ -204,7 +204,7 @@ def _quiet_tick(policy, busy=(1, 3)):
     """Tick 0 on the ring (hub h observes h - 1 and h + 1), the hubs ``busy`` with no idle drone; the
     world's quiet hubs and what it tells each hub of them."""
     from agents import setup
-    from comms.bus.world_node import Quiet
+    from world.quiet import Quiet
 
     config = load(policy=policy, **CONFIG)
     reports = [r._replace(idle=()) if r.hub in busy else r for r in setup.world(config, 0).begin_tick(0)]

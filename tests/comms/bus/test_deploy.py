@@ -147,8 +147,8 @@ def test_mcap_holds_every_kind_with_its_schema_and_the_results(recorded):
 def test_a_hub_that_cannot_plan_takes_no_turn_and_its_observers_are_told(recorded):
     """In the recording: no proposal of a hub at a tick whose report names it quiet (it cannot plan),
     and every report names exactly the quiet hubs among its hub and those it observes."""
-    from comms.bus.world_node import Quiet
     from comms.recording.read import read
+    from world.quiet import Quiet
 
     rec = read(recorded["deployment"].mcap)
     reports: dict[tuple[int, int], dict[int, wire.TickReportMsg]] = {}
