@@ -227,7 +227,7 @@ class Deployment:
     def start(self) -> None:
         private_dir(self.folder)
         settings = private_write(self.folder / "config.json", self.config.model_dump_json(indent=2))
-        serve(settings)
+        serve(["run", "--config", str(settings)])
         self.sockets = Path(tempfile.mkdtemp(prefix="mrta-"))  # mode 0700: the owner's only
         names = acl.roles(self.hubs, planner=self.planner)
         self.credentials = acl.Credentials.generate(names + self.routers[1:]).write(self.folder / "credentials")

@@ -10,11 +10,14 @@ reaches only ``mrta run``), takes the environment its deployment has when it sta
 diagnostics to its log.
 
 The server is started once per process, with that process's environment: a module that reads the
-environment at import (``MRTA_KERNELS`` in :mod:`agents.kernels`) reads the server's.
+environment at import (``MRTA_KERNELS`` in :mod:`agents.kernels`) reads the server's. ``mrta run``
+starts it first thing (:func:`comms.cli.main`), so that it imports while ``mrta run`` itself imports
+and reads its configuration.
 """
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
 import signal
@@ -24,22 +27,23 @@ from pathlib import Path
 
 ROLE_MODULES = ["comms.cli.roles", "comms.bus.session", "comms.bus.world_node", "comms.bus.hub_node",
                 "comms.bus.planner_node", "comms.recording.recorder"]
-WARM_CONFIG = "MRTA_WARM_CONFIG"  # the configuration file whose policy the server warms
+WARM_ARGS = "MRTA_WARM_ARGS"  # the ``mrta run`` arguments (JSON) whose configuration's policy the server warms
 _CONTEXT = multiprocessing.get_context("forkserver")
 
 
-def serve(config: Path | None = None) -> None:
+def serve(run_args: list[str] | None = None) -> None:
     """Start the role server (if it is not running): called ahead, it imports while other work goes on.
-    With ``config`` (a configuration's file) it also warms that configuration's policy (``comms.bus.warm``)."""
+    With ``run_args`` (``mrta run``'s arguments) it also warms their configuration's policy
+    (``comms.bus.warm``)."""
     from multiprocessing import forkserver
 
-    _CONTEXT.set_forkserver_preload(ROLE_MODULES + (["comms.bus.warm"] if config else []))
-    if config:  # the server starts with this process's environment
-        os.environ[WARM_CONFIG] = str(config)
+    _CONTEXT.set_forkserver_preload(ROLE_MODULES + (["comms.bus.warm"] if run_args else []))
+    if run_args:  # the server starts with this process's environment
+        os.environ[WARM_ARGS] = json.dumps(run_args)
     try:
         forkserver.ensure_running()
     finally:
-        os.environ.pop(WARM_CONFIG, None)
+        os.environ.pop(WARM_ARGS, None)
 
 
 class Forked:
@@ -82,6 +86,9 @@ def _role(args: list[str], log: str, env: dict[str, str]) -> None:
         os.dup2(to, fd)
     os.close(null)
     os.close(out)
+    failed = getattr(sys.modules.get("comms.bus.warm"), "failed", None)
+    if failed:
+        print(f"role server: warming the run's policy failed: {failed}", file=sys.stderr, flush=True)
     from comms.cli import main
 
     sys.exit(main(args))

@@ -1,17 +1,35 @@
 """Imported by the role server only (``comms.bus.spawn``): the policy of the run's configuration
-(the file named in ``MRTA_WARM_CONFIG``) takes one large turn there, so that what it loads at its
-first large turn (numba's kernels, SciPy's solver: more than a second of CPU per hub at 10/100) is
-loaded once, in the server, for every role forked from it. Each hub still warms itself
-(:func:`agents.setup.warm`), which then finds it all loaded, and says what failed if anything did:
-an error here must not stop the server."""
+(``mrta run``'s arguments, in ``MRTA_WARM_ARGS``) takes one large turn there, so that what it loads
+at its first large turn (numba's kernels, SciPy's solver: more than a second of CPU per hub at
+10/100) is loaded once, in the server, for every role forked from it. The fork server only imports
+what it preloads, hence the work at import.
 
+The arguments are read as ``mrta run`` reads them; what is wrong with them ``mrta run`` says itself
+(it reads the same ones), so here it only means that nothing is warmed. What fails while warming
+must not stop the server: it is kept in :data:`failed`, which every role forked from the server
+writes to its log (each hub warms again, :func:`agents.setup.warm`, and acts on a policy's failure)."""
+
+import contextlib
+import io
+import json
 import os
 
-from agents import registry, setup
-from comms.bus.spawn import WARM_CONFIG
+from agents import setup
+from comms.bus.spawn import WARM_ARGS
+from comms.cli import config_from, parser
+from world.config import SimulationConfig
 
-if os.environ.get(WARM_CONFIG):
+failed: str | None = None
+
+if os.environ.get(WARM_ARGS):
+    config: SimulationConfig | None
     try:
-        setup.warm(registry.load_config(os.environ[WARM_CONFIG]), 1)
-    except Exception:  # noqa: BLE001 - only an optimisation: each hub warms again, and says what failed
-        pass
+        with contextlib.redirect_stderr(io.StringIO()):  # argparse's complaint, which mrta run prints
+            config = config_from(parser("run").parse_args(json.loads(os.environ[WARM_ARGS])))
+    except (SystemExit, ValueError, OSError):
+        config = None
+    if config is not None:
+        try:
+            setup.warm(config, 1)
+        except Exception as e:  # noqa: BLE001 - only an optimisation, said in every role's log
+            failed = f"{type(e).__name__}: {e}"

@@ -207,6 +207,10 @@ def _usage_errors() -> tuple[type[Exception], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
+        from comms.bus.spawn import serve
+
+        serve(argv)  # its roles' server imports what they use while this process imports what it uses
     args = parser(argv[0] if argv else None).parse_args(argv)
     try:
         return args.func(args)

@@ -1,6 +1,7 @@
 """Roles forked from the role server: each runs its command line, in a session of its own, with its
 diagnostics in its log and the exit status a command would have; the server warms the run's policy."""
 
+import json
 import os
 import signal
 import subprocess
@@ -9,8 +10,7 @@ import time
 
 import pytest
 
-from agents.registry import load_config as load
-from comms.bus.spawn import WARM_CONFIG, Forked
+from comms.bus.spawn import WARM_ARGS, Forked
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -41,19 +41,57 @@ def test_a_forked_role_has_its_own_session_and_the_exit_status_of_a_command(tmp_
     other.send_signal(signal.SIGTERM)  # gone: no signal to whatever has its number now
 
 
-def _warm_in_a_fresh_process(tmp_path, text: str) -> subprocess.CompletedProcess:
-    config = tmp_path / "config.json"
-    config.write_text(text)
-    env = {**os.environ, WARM_CONFIG: str(config)}
+def _warm_in_a_fresh_process(tmp_path, *run_args: str) -> subprocess.CompletedProcess:
+    (tmp_path / "failing_policy.py").write_text(FAILING)
+    env = {**os.environ, WARM_ARGS: json.dumps(["run", *run_args]),
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
     env.pop("MRTA_KERNELS", None)
-    return subprocess.run([sys.executable, "-c", "import sys, comms.bus.warm; print('numba' in sys.modules)"],
-                          env=env, capture_output=True, text=True, timeout=120)
+    script = "import sys, comms.bus.warm as w; print('numba' in sys.modules, w.failed)"
+    return subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
 
 
-def test_the_server_warms_the_runs_policy_and_survives_a_failing_one(tmp_path):
+FAILING = """
+import numpy as np
+
+
+class Fails:
+    name, max_rounds, plans_for_peers, global_view = "fails", 1, False, False
+
+    def respond(self, view):
+        raise RuntimeError("boom")
+"""
+
+
+def test_the_server_warms_the_runs_policy_from_its_arguments(tmp_path):
     pytest.importorskip("numba")
-    large = load(depots=10, drones=100).model_dump_json()  # a large turn: the compiled kernels
-    done = _warm_in_a_fresh_process(tmp_path, large)
-    assert (done.returncode, done.stdout.strip()) == (0, "True"), done.stderr
-    done = _warm_in_a_fresh_process(tmp_path, "{not a configuration")
-    assert (done.returncode, done.stdout.strip()) == (0, "False"), done.stderr
+    done = _warm_in_a_fresh_process(tmp_path, "--depots", "10", "--drones", "100")  # a large turn: the compiled kernels
+    assert (done.returncode, done.stdout.strip(), done.stderr) == (0, "True None", "")
+
+
+def test_the_server_says_nothing_of_arguments_mrta_run_refuses(tmp_path):
+    for args in (["--depots", "zero"], ["--config", str(tmp_path / "missing.toml")], ["--no-such-flag"]):
+        done = _warm_in_a_fresh_process(tmp_path, *args)
+        assert (done.returncode, done.stdout.strip(), done.stderr) == (0, "False None", ""), args
+
+
+def test_the_server_survives_a_failing_policy_and_every_forked_role_logs_what_failed(tmp_path):
+    done = _warm_in_a_fresh_process(tmp_path, "--policy", "failing_policy:Fails")
+    assert done.returncode == 0, done.stderr
+    assert "boom" in done.stdout and not done.stdout.endswith("None\n")
+    log = tmp_path / "hub9.log"
+    script = (f"from comms.bus.spawn import serve, Forked; serve({['run', '--policy', 'failing_policy:Fails']!r}); "
+              f"print(Forked(['hub', '--hub', '9', '--run', 'r'], {str(log)!r}).wait(60))")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip() == "2", done.stderr  # the role itself fails as it would have
+    first = log.read_text().splitlines()[0]
+    assert first.startswith("role server: warming the run's policy failed: PolicyError") and "boom" in first
+
+
+def test_mrta_run_starts_the_role_server_before_it_imports_the_model():
+    """So that the server imports what the roles use while mrta run imports what it uses."""
+    script = ("import sys, comms.bus.spawn as spawn; "
+              "spawn.serve = lambda args: sys.exit(print('agents.registry' in sys.modules, args)); "
+              "from comms.cli import main; main(['run', '--trials', '1'])")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip() == "False ['run', '--trials', '1']", done.stderr
