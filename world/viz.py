@@ -3,7 +3,10 @@ sensing circles, drones where they are, packages coloured by state."""
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -46,10 +49,37 @@ def tick_geojson(world: World, t: int) -> dict:
     return map_geojson(t, world.drone_positions(float(t)), world.hub_of, world.package_states(t))
 
 
-def map_geojson(t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]]) -> dict:
-    """:func:`tick_geojson` from what it reads of the world at step t (so that it can be built later)."""
-    features = [_point(float(lat), float(lon), COLOURS["drone"], name=f"drone {d}", hub=hub_of[d])
-                for d, (lat, lon) in enumerate(positions)]
-    features += [_point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
+def map_geojson(t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]],
+                point: Callable[..., Any] = _point) -> dict:
+    """:func:`tick_geojson` from what it reads of the world at step t (so that it can be built later);
+    each feature is ``point``'s (:class:`MapText` makes them text)."""
+    features = [point(lat, lon, COLOURS["drone"], name=f"drone {d}", hub=hub_of[d])
+                for d, (lat, lon) in enumerate(positions.tolist())]
+    features += [point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
                  for k, state in states if state == "open" or k.deadline >= t - RECENT]
     return {"type": "FeatureCollection", "features": features}
+
+
+class MapText:
+    """``json.dumps(map_geojson(...))`` tick after tick, a feature's text made again only when the
+    feature changed since the tick before (most drones wait at their hub, a package keeps its state
+    for many ticks): the JSON of a list is its items' JSON joined by ", "."""
+
+    def __init__(self) -> None:
+        self._before: dict[tuple, str] = {}
+
+    def __call__(self, t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]]) -> str:
+        before: dict[tuple, str] = self._before
+        now: dict[tuple, str] = {}
+
+        def point(lat: float, lon: float, colour: str, **props) -> str:
+            key = (lat, lon, colour, *props.items())
+            text = before.get(key)
+            if text is None:
+                text = json.dumps(_point(lat, lon, colour, **props))
+            now[key] = text
+            return text
+
+        features = map_geojson(t, positions, hub_of, states, point)["features"]
+        self._before = now
+        return '{"type": "FeatureCollection", "features": [' + ", ".join(features) + "]}"

@@ -28,7 +28,7 @@ from world.clock import run_world
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.quiet import Quiet
-from world.viz import hubs_geojson, map_geojson
+from world.viz import MapText, hubs_geojson
 from world.world import drone_hubs
 
 
@@ -297,6 +297,7 @@ class MapTopic:
     def __init__(self, node: Node, hub_of: list[int]) -> None:
         self._node = node
         self._hub_of = hub_of
+        self._text = MapText()
         self._pending: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._publish, name="map", daemon=True)
         self._thread.start()
@@ -309,7 +310,7 @@ class MapTopic:
             t, positions, states = item
             try:
                 self._node.publish(self._node.keys.viz_map, wire.GeoJSON(
-                    geojson=json.dumps(map_geojson(t, positions, self._hub_of, states))))
+                    geojson=self._text(t, positions, self._hub_of, states)))
             except (zenoh.ZError, ValueError) as e:  # a lost map must not stop the maps after it
                 print(f"world: map of tick {t} not published: {e}", file=sys.stderr, flush=True)
             finally:
