@@ -134,6 +134,7 @@ class Deployment:
         # set by a caller's SIGINT handler: every wait below ends with KeyboardInterrupt at its next look,
         # so a Ctrl-C is never lost (Python's own raises anywhere, even where an exception is only printed)
         self.interrupted = threading.Event()
+        self.over = False  # the watcher heard every trial's results
 
     def _interruptible(self) -> None:
         if self.interrupted.is_set():
@@ -296,6 +297,7 @@ class Deployment:
             if isinstance(msg, wire.ResultsMsg):
                 results.setdefault(msg.trial, msg)
                 if len(results) == self.config.trials:
+                    self.over = True
                     break  # the run's record is complete: stop() ends the world with the other roles
             elif isinstance(msg, wire.CommitMsg) and msg.trial * self.config.horizon + msg.t > done:
                 done = msg.trial * self.config.horizon + msg.t
@@ -309,9 +311,12 @@ class Deployment:
         return [results[trial] for trial in sorted(results)]
 
     def stop(self) -> None:
-        """Stop every process: hubs, planner and world first, then the recorder, then the routers. A
-        recorder still starting is let come up first, so that a run stopped at any time leaves a
-        finished recording."""
+        """Stop every process: hubs, planner and world first, then the recorder, then the routers; once
+        the run is over (every trial's results heard), the recorder first: nobody has anything more to
+        say, and what it has still to hear comes from processes that are still up (stopped after them,
+        it lacked the last maps and results of 1 run in about 17 under load: what it had still to hear
+        did not come once their sessions were closed). A recorder still starting is let come up first,
+        so that a run stopped at any time leaves a finished recording."""
         recorder = self.processes.get(acl.RECORDER)
         if self.watcher is not None and recorder is not None:
             deadline = time.monotonic() + self.start_timeout
@@ -327,8 +332,8 @@ class Deployment:
             if p.popen.poll() is None:
                 p.popen.send_signal(signal.SIGCONT)  # a stalled process cannot handle SIGTERM
         routers = self.routers[::-1]
-        order = [r for r in self.processes if r != acl.RECORDER and r not in routers]
-        for group in (order, [acl.RECORDER], routers):
+        others = [r for r in self.processes if r != acl.RECORDER and r not in routers]
+        for group in ([acl.RECORDER], others, routers) if self.over else (others, [acl.RECORDER], routers):
             procs = [self.processes[r] for r in group if r in self.processes]
             for p in procs:
                 if p.popen.poll() is None:

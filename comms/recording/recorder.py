@@ -5,10 +5,12 @@ One channel per key expression, each with the JSON schema of its pydantic model 
 time the router's timestamp. The subscriber callback only queues; one writer thread owns the
 ``mcap`` writer (it is not thread-safe). Small chunks keep what a crash loses small; SIGINT/SIGTERM
 drain the queue and finish the file (summary and footer), once nothing arrived for :data:`SETTLE_S`
-(the run stops the other roles first: what they sent last may still be on its way). Messages that
-fail validation are still recorded, raw, on their key with the encoding ``application/octet-stream``:
-the record hides nothing, but keeps only the first :data:`RAW_KEEP` bytes of such a payload (how many
-were cut is counted).
+(a run stopped before its end stops the other roles first: what they sent last may still be on its
+way), or for :data:`SETTLE_DONE_S` once the file holds the results of every trial of the run
+(:class:`Complete`; a run that is over stops the recorder first). Messages that fail validation
+are still recorded, raw, on their key with the encoding ``application/octet-stream``: the record
+hides nothing, but keeps only the first :data:`RAW_KEEP` bytes of such a payload (how many were cut
+is counted).
 
 The queue between the callback and the writer is bounded in bytes (:data:`QUEUE_BYTES`): when the
 writer falls that far behind, the callback waits, which slows what the router delivers (blocking
@@ -40,6 +42,7 @@ RAW = wire.RAW
 RAW_KEEP = 4096
 QUEUE_BYTES = 32 << 20
 SETTLE_S = 0.3  # quiet time before a stopped recorder closes its subscription (at most SETTLE_MAX_S)
+SETTLE_DONE_S = 0.05  # ... once it holds every trial's results
 SETTLE_MAX_S = 3.0
 
 
@@ -115,6 +118,28 @@ class BoundedQueue:
             return item
 
 
+class Complete:
+    """Whether the recording holds the results of every trial its run info announces. The results are
+    the world's last word, and the router passed on to the recorder whatever the world waited for
+    before it could publish them; what may still come is what no one waited for at the last tick (a
+    status of a hub that could not plan), which left its hub before the world's last commit."""
+
+    def __init__(self) -> None:
+        self._trials: int | None = None
+        self._results: set[int] = set()
+        self.done = threading.Event()
+
+    def saw(self, msg: wire.Wire) -> None:
+        if isinstance(msg, wire.RunInfo):
+            self._trials = json.loads(msg.config)["trials"]
+        elif isinstance(msg, wire.ResultsMsg):
+            self._results.add(msg.trial)
+        else:
+            return
+        if self._trials is not None and self._results >= set(range(self._trials)):
+            self.done.set()
+
+
 def _publish_ns(sample: zenoh.Sample, fallback: int) -> int:
     ts = sample.timestamp
     return ts.get_time_as_ntp64().as_nanos() if ts is not None else fallback
@@ -132,6 +157,7 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
         sink.metadata("mrta.segment", segment)
     pending = BoundedQueue(QUEUE_BYTES)
     cut = {"raw": 0, "raw_bytes_cut": 0}
+    complete = Complete()
 
     heard = [time.monotonic()]  # when the last message arrived
 
@@ -154,7 +180,7 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
                 return
             key, encoding, payload, log_ns, publish_ns = item
             try:
-                wire.decode(key, encoding, payload)
+                complete.saw(wire.decode(key, encoding, payload))
                 schema = encoding.partition(";")[2]
             except wire.Rejected:
                 schema = RAW
@@ -174,8 +200,9 @@ def main(conf, run: str, out: Path, stop, router_config: Path | None = None,
         while not stop.wait(0.2):
             pass
         stopped = time.monotonic()
-        while time.monotonic() - heard[0] < SETTLE_S and time.monotonic() - stopped < SETTLE_MAX_S:
-            time.sleep(0.05)
+        while (time.monotonic() - heard[0] < (SETTLE_DONE_S if complete.done.is_set() else SETTLE_S)
+               and time.monotonic() - stopped < SETTLE_MAX_S):
+            time.sleep(0.01)
         subscriber.undeclare()
         return 0
     finally:

@@ -16,7 +16,7 @@ from comms.bus import wire
 from comms.bus.acl import client_config
 from comms.bus.deploy import Deployment
 from comms.recording.read import read
-from comms.recording.recorder import McapSink
+from comms.recording.recorder import Complete, McapSink
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -54,6 +54,22 @@ def test_audit_passes_on_a_real_recording(run):
     out = mrta("audit", run[0]["mcap"])
     assert out.returncode == 0, out.stdout + out.stderr
     assert "audit passed" in out.stdout and "FAIL" not in out.stdout
+
+
+def test_a_recording_is_complete_once_it_holds_the_results_of_every_trial_of_its_run(run):
+    rec = read(run[0]["mcap"])
+    (_, info), = rec.of(wire.RunInfo)
+    results = [m for _, m in rec.of(wire.ResultsMsg)]
+    assert [m.trial for m in results] == [0, 1]
+    for order in ([info, *results], [*results, info], [results[1], info, results[0]]):
+        complete = Complete()
+        for k, msg in enumerate(order):
+            complete.saw(msg)
+            assert complete.done.is_set() == (k == len(order) - 1)
+    complete = Complete()
+    for msg in (info, results[1], results[1], *[m for _, m in rec.of(wire.CommitMsg)]):
+        complete.saw(msg)
+    assert not complete.done.is_set()  # trial 0's results are missing
 
 
 def _rewrite(src, dst, change):
