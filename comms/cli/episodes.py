@@ -122,6 +122,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  {'recording':<24}{out['mcap']}")
     for h, why in faulty.items():
         print(f"mrta run: hub {h} was taken out of the run: {why}", file=sys.stderr)
+    from comms.bus.acl import WORLD
+
+    world = deployment.processes[WORLD]
+    if (code := world.popen.poll()) != 0:  # it published every result, but did not end well after them
+        print(f"mrta run: error: the world exited with status {code} after its results (see {world.log}): "
+              f"{world.tail()}", file=sys.stderr)
+        return 1
     return 2 if faulty else 0
 
 

@@ -188,6 +188,24 @@ def test_ctrl_c_stops_every_process(tmp_path):
         assert make_reader(f).get_summary() is not None
 
 
+def test_a_run_whose_world_ends_badly_after_its_results_fails(tmp_path, monkeypatch, capsys):
+    """The results are printed, and so is the world's end (its status, its log), with status 1."""
+    from comms import cli
+
+    heard = Deployment.results
+
+    def then_killed(self, *args):
+        results = heard(self, *args)
+        self.processes["world"].popen.kill()
+        return results
+
+    monkeypatch.setattr(Deployment, "results", then_killed)
+    code = cli.main(["run", "--horizon", "20", "--arrivals-until", "10", "--json", "--logs", str(tmp_path)])
+    out = capsys.readouterr()
+    assert code == 1 and json.loads(out.out)["trials"] == 1
+    assert f"the world exited with status {-signal.SIGKILL} after its results" in out.err
+
+
 def _writing_logs_of(run_dir):
     """The processes whose stderr is one of the run's logs (every role's is)."""
     pids = []
