@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import enum
 import importlib
+import os
 import sys
 import time
 import types
@@ -206,12 +207,25 @@ def _usage_errors() -> tuple[type[Exception], ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command of ``argv`` (none: this process's own command line)."""
+    own = argv is None
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["run"] and not {"-h", "--help"} & set(argv):
         from comms.bus.spawn import serve
 
         serve(argv)  # its roles' server imports what they use while this process imports what it uses
     args = parser(argv[0] if argv else None).parse_args(argv)
+    code = _command(args)
+    if own and args.command == "run":
+        # every process of the run is stopped and its record finished: the interpreter's teardown (zenoh's
+        # runtime, the model's modules: 0.4-1.2 s measured under load) would only delay the prompt
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _command(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except OSError as e:  # a file or folder given that cannot be written or read
