@@ -314,8 +314,8 @@ class Deployment:
         """Stop every process: hubs, planner and world first, then the recorder, then the routers; once
         the run is over (every trial's results heard), the recorder first: nobody has anything more to
         say, and what it has still to hear comes from processes that are still up (stopped after them,
-        it lacked the last maps and results of 1 run in about 17 under load: what it had still to hear
-        did not come once their sessions were closed). A recorder still starting is let come up first,
+        it lacked the last maps and results of 2 runs in 24 under load: what it had still to hear did
+        not come once their sessions were closed). A recorder still starting is let come up first,
         so that a run stopped at any time leaves a finished recording."""
         recorder = self.processes.get(acl.RECORDER)
         if self.watcher is not None and recorder is not None:
