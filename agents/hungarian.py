@@ -22,6 +22,9 @@ the centralised assignment exactly.
 from __future__ import annotations
 
 import functools
+import heapq
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,8 +94,8 @@ def lexicographic_assignment(p: np.ndarray, drones: np.ndarray, tasks: np.ndarra
     return rows, cols
 
 
-def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], tasks: list[int], ranks: list[int],
-                     columns: int) -> list[tuple[int, int]] | None:
+def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: list[int], tasks: list[int],
+                     ranks: list[int], columns: int) -> list[tuple[int, int]] | None:
     """:func:`lexicographic_assignment`'s pairs with p > 0 for a small turn given as lists (where numpy's
     calls cost more than the arithmetic): drone i's p is ``rows[of[i]]`` (the drones of one hub share
     a row, whose sums with the preference are made once). Its first perturbed try, from the same weights
@@ -103,13 +106,15 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     Where one side has one or two members it is found by enumeration: each member needs only its
     s + 1 heaviest partners (s <= 2 members), since a member matched beyond them could move to one of
     the two or more of them still free, to an assignment at least as heavy and other than the best; so
-    the best and the second best of these few are those of all. With one member the solve finds the
-    heaviest pair exactly (it subtracts every weight from the largest, and only the largest gives 0):
-    a tie is the only doubt, and the try's upper bound is that member's largest p, exactly. With two,
-    the best must be ahead of the second by more than _MARGIN. Larger ones take one solve of the same
-    weights. Short of the bound, the unperturbed optimum is solved for as there (with one member it is
-    the bound). Each decision to stop at the first try (its total against the bound, then against the
-    optimum) must not be within _MARGIN of its threshold, where the order of a sum could change it.
+    the best and the second best of these few are those of all. Partners of weight 0 are never among
+    them: where the members are packages, only the drones of the hubs that reach each are weighed.
+    With one member the solve finds the heaviest pair exactly (it subtracts every weight from the
+    largest, and only the largest gives 0): a tie is the only doubt, and the try's upper bound is that
+    member's largest p, exactly. With two, the best must be ahead of the second by more than _MARGIN.
+    Larger ones take one solve of the same weights. Short of the bound, the unperturbed optimum is
+    solved for as there (with one member it is the bound). Each decision to stop at the first try (its
+    total against the bound, then against the optimum) must not be within _MARGIN of its threshold,
+    where the order of a sum could change it.
     """
     n, m = len(of), len(tasks)
     eps = PACKAGE_TIE
@@ -117,36 +122,47 @@ def small_assignment(rows: list[list[float]], of: list[int], drones: list[int], 
     preference = [eps * ((columns - r) / columns) for r in ranks]
     # p + preference, positive exactly where p is (every preference is)
     bases = [[v + w if v > 0.0 else 0.0 for v, w in zip(row, preference)] for row in rows]
-    key = tuple(tasks)
-    weight = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
-              for d, g in zip(drones, of)]
     slack = eps / (8 * columns)
     small = min(n, m)
-    if small == 1:
-        side = weight[0] if n == 1 else [row[0] for row in weight]
-        w = max(side)
-        if w == 0.0:
-            return []
-        if side.count(w) > 1:
-            return None
-        i, j = (0, side.index(w)) if n == 1 else (side.index(w), 0)
-        best = max(rows[0]) if n == 1 else max(row[0] for row in rows)  # the bound, and the optimum
-        return [(i, j)] if rows[of[i]][j] >= best - eps / (4 * columns) else None
-    if small == 2:
-        transposed = n > m
-        members = list(zip(*weight)) if transposed else weight
-        tops = [sorted(((w, j) for j, w in enumerate(row) if w > 0.0), reverse=True)[:3] for row in members]
+    transposed = n > m
+    if small > 2:
+        from scipy.optimize import linear_sum_assignment
+
+        key = tuple(tasks)
+        weight = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
+                  for d, g in zip(drones, of)]
+        r, c = linear_sum_assignment(np.array(weight), maximize=True)
+        pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
+    else:
+        if transposed:  # the members are the packages: per package, the drones of each hub that reaches it
+            spans, end = [], 0  # (hub's row, its first drone, the drone after its last)
+            for g, same in itertools.groupby(of):
+                spans.append((g, end, end := end + len(list(same))))
+            members = [[(b + scale * _pair(drones[i], task), i) for g, first, stop in spans
+                        for b in (bases[g][j],) if b > 0.0 for i in range(first, stop)]
+                       for j, task in enumerate(tasks)]
+        else:
+            key = tuple(tasks)
+            members = [[(b + scale * h, j) for j, (b, h) in enumerate(zip(bases[g], _pair_row(d, key))) if b > 0.0]
+                       for d, g in zip(drones, of)]
+        if small == 1:
+            side = members[0]
+            if not side:
+                return []
+            w = max(side)[0]
+            tied = [a for v, a in side if v == w]
+            if len(tied) > 1:
+                return None
+            i, j = (tied[0], 0) if transposed else (0, tied[0])
+            best = max(rows[0]) if n == 1 else max(row[0] for row in rows)  # the bound, and the optimum
+            return [(i, j)] if rows[of[i]][j] >= best - eps / (4 * columns) else None
+        tops = [heapq.nlargest(3, side) for side in members]
         candidates = [(0.0, ()), *((w, ((a, j),)) for a, top in enumerate(tops) for w, j in top),
                       *((w + v, ((0, j), (1, k))) for w, j in tops[0] for v, k in tops[1] if j != k)]
         candidates.sort(key=lambda c: c[0], reverse=True)
         if len(candidates) > 1 and candidates[0][0] - candidates[1][0] <= _MARGIN:
             return None
         pairs = sorted((j, a) if transposed else (a, j) for a, j in candidates[0][1])
-    else:
-        from scipy.optimize import linear_sum_assignment
-
-        r, c = linear_sum_assignment(np.array(weight), maximize=True)
-        pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
     total = sum(rows[of[i]][j] for i, j in pairs)
     highest = [max(row) for row in rows]
     bound = min(sum(highest[g] for g in of), sum(max(column) for column in zip(*rows)))
@@ -194,16 +210,14 @@ class Hungarian:
         free = [c for c, f in enumerate(view.claim_fail) if not f < 1.0]
         if n == 0 or not free:
             return [IDLE] * n
-        rows: list[list[float]] = []  # the distinct rows of consecutive drones (a hub's drones are)
+        # each drone's p over the free columns; consecutive drones with the same share a row (a hub's do)
+        flat = view.p + view.pending if view.pending else view.p
+        cells = zip(*[iter(flat)] * k) if len(free) == k else zip(*[flat[c::k] for c in free])
+        rows: list[tuple[float, ...]] = []
         of: list[int] = []
-        last = None
-        for flat, count in ((view.p, n), (view.pending, len(view.pending_drones))):
-            for i in range(0, count * k, k):
-                row = flat[i:i + k]
-                if row != last:
-                    last = row
-                    rows.append(row if len(free) == k else [row[c] for c in free])
-                of.append(len(rows) - 1)
+        for row, same in itertools.groupby(cells):
+            of += [len(rows)] * len(list(same))
+            rows.append(row)
         ids = view.drones + view.pending_drones
         tasks = [view.tasks[c] for c in free]
         pairs = small_assignment(rows, of, ids, tasks, free, k)
