@@ -195,7 +195,12 @@ class Columns:
         package, as a list (not to be written into)."""
         row = self._weighed.get(h)
         if row is None:
-            row = self._weighed[h] = [p if r[4][h] else 0.0 for p, r in zip(self.p_list(h), self._rows)]
+            if "p" in self.__dict__ or h in self._lists or h in self._columns:
+                row = [p if r[4][h] else 0.0 for p, r in zip(self.p_list(h), self._rows)]
+            else:  # only the packages that hub senses (most of a peer's are not)
+                t = self.now
+                row = [prepared_success(r[1] - t, r[2][h], r[3][h]) if r[4][h] else 0.0 for r in self._rows]
+            self._weighed[h] = row
         return row
 
     def weighed(self, hubs: list[int]) -> np.ndarray:

@@ -25,7 +25,7 @@ def _books(depots: int, drones: int, trial: int) -> list[TaskBook]:
 
 @pytest.mark.parametrize("depots, drones, trial", [(5, 15, 0), (5, 15, 1), (10, 100, 0)])
 def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial):
-    compared = by_lists = 0
+    compared = by_lists = sensed = 0
     for book in _books(depots, drones, trial):
         for t in (0, 20, 60, 95):
             if not book.available(t):
@@ -45,6 +45,9 @@ def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial)
                 assert np.array(lists.p_list(h)).tobytes() == matrix.p[:, h].tobytes()
                 weighed = matrix.p[:, h] * matrix.in_range[:, h]
                 assert np.array(lists.weighed_list(h), dtype=float).tobytes() == weighed.tobytes()
+                peer = Columns(cols.now, cols.packages)  # a peer's row alone: only what it senses is weighed
+                assert np.array(peer.weighed_list(h), dtype=float).tobytes() == weighed.tobytes()
+                sensed += 0 < matrix.in_range[:, h].sum() < len(cols.ids)
             for peers in ([0], [1, 1, 2], [2, 0, 2]):  # a drone per entry: its hub's row
                 if len(set(peers)) * len(cols.ids) <= 24:
                     compared += 1
@@ -52,6 +55,7 @@ def test_columns_one_by_one_are_the_columns_of_the_matrix(depots, drones, trial)
                 assert fresh.weighed(peers).tobytes() == np.ascontiguousarray(matrix.weighed(peers)).tobytes()
     assert compared > 5  # the one-by-one path of weighed ran
     assert by_lists > 5  # and that of the lists
+    assert sensed > 5  # with packages a hub does not sense beside some it does
 
 
 def test_travel_rows_made_at_once_are_those_made_one_by_one():
