@@ -128,10 +128,9 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
     if small > 2:
         from scipy.optimize import linear_sum_assignment
 
-        key = tuple(tasks)
-        weight = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
-                  for d, g in zip(drones, of)]
-        r, c = linear_sum_assignment(np.array(weight), maximize=True)
+        base = np.array(bases)[of]
+        weight = np.where(base > 0.0, base + scale * pair_hash(np.array(drones), np.array(tasks)), 0.0)
+        r, c = linear_sum_assignment(weight, maximize=True)
         pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
     else:
         if transposed:  # the members are the packages: per package, the drones of each hub that reaches it
