@@ -60,6 +60,32 @@ def test_small_assignment_is_the_lexicographic_assignment():
     assert short > 20  # and first tries short of the bound, which the unperturbed optimum let stand
 
 
+def test_turns_of_many_hubs_are_the_lexicographic_assignment():
+    """Turns as a large hub's are (up to ten hubs of up to ten drones sharing a row, many rows 0 on the
+    few free packages, up to 30 of them): the packages' side weighs only the drones of the hubs that
+    reach each, the drones' side builds its weights by numpy; neither changes the assignment."""
+    rng = np.random.default_rng(13)
+    compared = few = skipped = 0
+    for _ in range(1500):
+        hubs, m = int(rng.integers(1, 11)), int(rng.choice([1, 2, 2, 3, 5, 12, 30]))
+        sizes = rng.integers(1, 11, hubs)
+        p = np.repeat(_p(rng, hubs, m) * (rng.random((hubs, 1)) < 0.6), sizes, axis=0)
+        n = len(p)
+        columns = m + int(rng.integers(0, 20))
+        ranks = rng.choice(columns, m, replace=False)
+        drones, tasks = rng.choice(1000, n, replace=False), rng.choice(100000, m, replace=False)
+        rows, of = _shared(p.tolist())
+        got = small_assignment(rows, of, drones.tolist(), tasks.tolist(), ranks.tolist(), columns)
+        if got is None:
+            continue
+        r, c = lexicographic_assignment(p, drones, tasks, ranks, columns)
+        assert got == sorted((int(i), int(j)) for i, j in zip(r, c) if p[i, j] > 0)
+        compared += 1
+        few += n > m <= 2
+        skipped += n > m <= 2 and any(not any(row) for row in rows) and bool(got)
+    assert compared > 1200 and few > 300 and skipped > 50  # many with hubs that reach none of the few
+
+
 def test_a_first_try_short_of_the_bound_stands_within_the_optimums_tolerance():
     # the preferred package is worth 1e-10 less: below the bound by more than eps / (8 K), within
     # eps / (4 K) of the optimum, so the first try stands (lexicographic_assignment's second test)
