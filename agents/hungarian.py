@@ -22,7 +22,6 @@ the centralised assignment exactly.
 from __future__ import annotations
 
 import functools
-import heapq
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -106,8 +105,8 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
     Where one side has one or two members it is found by enumeration: each member needs only its
     s + 1 heaviest partners (s <= 2 members), since a member matched beyond them could move to one of
     the two or more of them still free, to an assignment at least as heavy and other than the best; so
-    the best and the second best of these few are those of all. Partners of weight 0 are never among
-    them: where the members are packages, only the drones of the hubs that reach each are weighed.
+    the best and the second best of these few are those of all. Where the members are packages, only
+    the drones of the hubs that reach each are weighed (the others' weights are 0).
     With one member the solve finds the heaviest pair exactly (it subtracts every weight from the
     largest, and only the largest gives 0): a tie is the only doubt, and the try's upper bound is that
     member's largest p, exactly. With two, the best must be ahead of the second by more than _MARGIN.
@@ -128,34 +127,43 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
     if small > 2:
         from scipy.optimize import linear_sum_assignment
 
-        base = np.array(bases)[of]
-        weight = np.where(base > 0.0, base + scale * pair_hash(np.array(drones), np.array(tasks)), 0.0)
+        if n * m > _SCALAR_PAIRS:  # the same operations on arrays
+            base = np.array(bases)[of]
+            weight = np.where(base > 0.0, base + scale * pair_hash(np.array(drones), np.array(tasks)), 0.0)
+        else:
+            key = tuple(tasks)
+            weight = np.array([[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
+                               for d, g in zip(drones, of)])
         r, c = linear_sum_assignment(weight, maximize=True)
         pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
     else:
-        if transposed:  # the members are the packages: per package, the drones of each hub that reaches it
+        if transposed:  # the members are the packages: per package, only the drones of hubs that reach it
             spans, end = [], 0  # (hub's row, its first drone, the drone after its last)
             for g, same in itertools.groupby(of):
                 spans.append((g, end, end := end + len(list(same))))
-            members = [[(b + scale * _pair(drones[i], task), i) for g, first, stop in spans
-                        for b in (bases[g][j],) if b > 0.0 for i in range(first, stop)]
-                       for j, task in enumerate(tasks)]
+            members = []
+            for j, task in enumerate(tasks):
+                column = [0.0] * n
+                for g, first, stop in spans:
+                    b = bases[g][j]
+                    if b > 0.0:
+                        column[first:stop] = [b + scale * _pair(d, task) for d in drones[first:stop]]
+                members.append(column)
         else:
             key = tuple(tasks)
-            members = [[(b + scale * h, j) for j, (b, h) in enumerate(zip(bases[g], _pair_row(d, key))) if b > 0.0]
+            members = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
                        for d, g in zip(drones, of)]
         if small == 1:
             side = members[0]
-            if not side:
+            w = max(side)
+            if w == 0.0:
                 return []
-            w = max(side)[0]
-            tied = [a for v, a in side if v == w]
-            if len(tied) > 1:
+            if side.count(w) > 1:
                 return None
-            i, j = (tied[0], 0) if transposed else (0, tied[0])
+            i, j = (side.index(w), 0) if transposed else (0, side.index(w))
             best = max(rows[0]) if n == 1 else max(row[0] for row in rows)  # the bound, and the optimum
             return [(i, j)] if rows[of[i]][j] >= best - eps / (4 * columns) else None
-        tops = [heapq.nlargest(3, side) for side in members]
+        tops = [sorted(((w, j) for j, w in enumerate(row) if w > 0.0), reverse=True)[:3] for row in members]
         candidates = [(0.0, ()), *((w, ((a, j),)) for a, top in enumerate(tops) for w, j in top),
                       *((w + v, ((0, j), (1, k))) for w, j in tops[0] for v, k in tops[1] if j != k)]
         candidates.sort(key=lambda c: c[0], reverse=True)
