@@ -198,7 +198,7 @@ class Scenario:
         return mu, dist <= self.sensing_radius_km
 
     @functools.cached_property
-    def _rows(self) -> dict[tuple, tuple[list[float], list[float], list[bool]]]:
+    def _rows(self) -> dict[Spread, dict[tuple, tuple[list[float], list[float], list[bool]]]]:
         return {}
 
     def travel_rows(self, locations: list[tuple[float, float, int]], spread: Spread = Spread.STD
@@ -206,13 +206,16 @@ class Scenario:
         """Per (lat, lon, cell) location: :meth:`mean_travel`'s row (mu from each hub), its
         :func:`~world.travel.inverse_half_width` under ``spread`` and whether each hub senses it;
         remembered per location, since in one process every hub that senses a package asks."""
-        rows = self._rows
-        missing = [loc for loc in dict.fromkeys(locations) if (loc, spread) not in rows]
-        if missing:
-            if len(rows) > 100_000:
-                rows.clear()
-            mu, in_range = self.mean_travel([m[0] for m in missing], [m[1] for m in missing], [m[2] for m in missing])
-            inv = inverse_half_width(mu, spread)
-            rows.update(((loc, spread), row)
-                        for loc, row in zip(missing, zip(mu.tolist(), inv.tolist(), in_range.tolist())))
-        return [rows[loc, spread] for loc in locations]
+        rows = self._rows.get(spread)  # per spread: no (location, spread) key made and hashed per location
+        if rows is None:
+            rows = self._rows[spread] = {}
+        try:
+            return [rows[loc] for loc in locations]
+        except KeyError:
+            pass
+        if len(rows) > 100_000:
+            rows.clear()
+        missing = [loc for loc in dict.fromkeys(locations) if loc not in rows]
+        mu, in_range = self.mean_travel([m[0] for m in missing], [m[1] for m in missing], [m[2] for m in missing])
+        rows.update(zip(missing, zip(mu.tolist(), inverse_half_width(mu, spread).tolist(), in_range.tolist())))
+        return [rows[loc] for loc in locations]
