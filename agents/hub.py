@@ -78,7 +78,13 @@ class Hub:
         self.committed = -1  # the last tick whose commit this hub applied
 
     def on_report(self, report: TickReport) -> HubStatus | None:
-        """Take the tick's report; returns the status to publish to observers (:meth:`status`)."""
+        """Take the tick's report (:meth:`take_report`); returns the status to publish to observers
+        (:meth:`status`)."""
+        self.take_report(report)
+        return self.status(report)
+
+    def take_report(self, report: TickReport) -> bool:
+        """Take the tick's report; whether this hub can plan at its tick (:meth:`can_plan`)."""
         self.t = report.t
         if self._scheduled and self._comm.period(report.t) != self._period:
             self._period = self._comm.period(report.t)
@@ -96,11 +102,12 @@ class Hub:
             self._book.mark_attempted(report.attempted)
         self._absent = frozenset(report.absent) if report.absent else _NOBODY
         self._cols = None
-        self._plannable = None
         self._quiet = _NOBODY
         self.last_round = 0
         self.speaks = True
-        return self.status(report)
+        # what the tick's turns will find: nothing changes what the hub holds until the next report
+        self._plannable = plannable = bool(report.idle) and self._book.available(report.t)
+        return plannable
 
     def status(self, report: TickReport) -> HubStatus | None:
         """The status to publish with this report, if the policy reads statuses (only one that plans
@@ -141,8 +148,19 @@ class Hub:
         """Take an observed hub's status; returns why it was refused, if it was."""
         why = self._impossible(status.hub, status.t, status.idle)
         if why is None:
-            self._peer_idle.setdefault(status.t, {}).setdefault(status.hub, status.idle)
+            self.hear_idle(status.t, {status.hub: status.idle})
         return why
+
+    def hear_idle(self, t: int, idle: dict[int, tuple[int, ...]]) -> None:
+        """Observed hubs' idle drones at tick t as their statuses say (a hub's first status counts; the
+        dict may become the hub's own), without :meth:`on_status`'s check: for statuses made in this
+        process by observed hubs from the world's reports, possible by construction."""
+        known = self._peer_idle.get(t)
+        if known is None:
+            self._peer_idle[t] = idle
+        else:
+            for hub, drones in idle.items():
+                known.setdefault(hub, drones)
 
     def on_proposal(self, proposal: Proposal) -> str | None:
         """Take an observed hub's proposal; returns why it was refused, if it was. The first one of a
@@ -151,8 +169,14 @@ class Hub:
         if why is None and not 1 <= proposal.round <= self.policy.max_rounds:
             why = f"hub {proposal.hub}'s round {proposal.round} is not one of the policy's 1..{self.policy.max_rounds}"
         if why is None:
-            self._peer_proposals.setdefault(proposal.t, {}).setdefault((proposal.hub, proposal.round), proposal.choices)
+            self.hear_proposal(proposal)
         return why
+
+    def hear_proposal(self, proposal: Proposal) -> None:
+        """Take an observed hub's proposal without :meth:`on_proposal`'s checks: for a proposal made in
+        this process by an observed hub's turn of this tick (or the fleet planner's for its drones),
+        possible by construction."""
+        self._peer_proposals.setdefault(proposal.t, {}).setdefault((proposal.hub, proposal.round), proposal.choices)
 
     def on_commit(self, commit: Commit) -> None:
         """The tick is over: its peers' proposals are read no more (the next report says which
@@ -214,10 +238,8 @@ class Hub:
         return self._cols
 
     def can_plan(self, t: int) -> bool:
-        """Whether this hub has an idle drone and an available package this tick."""
-        if self._plannable is None:
-            self._plannable = bool(self._idle) and self._book.available(t)
-        return self._plannable
+        """Whether this hub has an idle drone and an available package this tick (its last report's)."""
+        return self._plannable is True
 
     def _claims(self, t: int, r: int, cols: Columns) -> tuple[list[float], list[float]] | None:
         """The best p and the joint failure per package of the observed hubs' choices this turn reads

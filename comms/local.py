@@ -7,7 +7,9 @@ that took it, only those that can plan take turns (a tick at which none can take
 planning time is 0), and only they hear statuses and proposals. A hub left out would have proposed
 nothing in every round, and the world reads a missing proposal as an empty one; an empty proposal is
 not delivered either, for the same reason (only a hub process waits for it:
-:meth:`agents.hub.Hub.ready`). Hub processes on Zenoh take every message, with the same outcomes."""
+:meth:`agents.hub.Hub.ready`), nor a status without idle drones. What is delivered skips the checks
+a message from another process takes (:meth:`agents.hub.Hub.on_proposal`): the hubs here made it
+from the world's reports. Hub processes on Zenoh take every message, with the same outcomes."""
 
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from comms.cluster import Executor, LocalPool
 from world.clock import Transport, run_world
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
-from world.messages import Commit, HubStatus, Proposal, TickReport
+from world.messages import Commit, Proposal, TickReport
 from world.results import EpisodeResult
 from world.world import World
 
@@ -46,6 +48,10 @@ class HubsInProcess:
         self._by_period = [{h: [hubs[g] for g in sorted(self._comm.observers(h, k))] for h in self._comm.hubs}
                            for k in range(len(self._comm.periods))]
         self._observers = self._by_period[0]
+        # ... and whom each hub hears
+        self._heard_in = [{h: sorted(self._comm.observed(h, k)) for h in self._comm.hubs}
+                          for k in range(len(self._comm.periods))]
+        self._heard = self._heard_in[0]
         self._scheduled = self._comm.scheduled
         self._statuses = any(hub.policy.plans_for_peers for hub in hubs.values())
         self._took: list[Hub] = []  # the hubs that took this tick's report
@@ -53,29 +59,32 @@ class HubsInProcess:
 
     def send_reports(self, reports: list[TickReport]) -> None:
         if self._scheduled:
-            self._observers = self._by_period[self._comm.period(reports[0].t)]
+            k = self._comm.period(reports[0].t)
+            self._observers, self._heard = self._by_period[k], self._heard_in[k]
+        hubs = self._hubs
         took: list[Hub] = []
         planning: dict[int, Hub] = {}
-        statuses: list[HubStatus] = []
         for report in reports:
-            hub = self._hubs[report.hub]
-            if hub.at_rest(report):
-                status = hub.status(report) if self._statuses else None
-            else:
-                status = hub.on_report(report)
+            hub = hubs[report.hub]
+            if not hub.at_rest(report):
                 took.append(hub)
-                if hub.can_plan(report.t):
-                    planning[hub.hub] = hub
-            if status is not None:
-                statuses.append(status)
+                if hub.take_report(report):
+                    planning[report.hub] = hub
         self._took, self._planning = took, planning
-        for status in statuses:
-            self._deliver_status(status)
+        if planning and self._statuses:
+            self._deliver_statuses(reports)
 
-    def _deliver_status(self, status: HubStatus) -> None:
-        for observer in self._observers[status.hub]:
-            if observer.hub in self._planning:
-                observer.on_status(status)
+    def _deliver_statuses(self, reports: list[TickReport]) -> None:
+        """Each hub's status (its idle drones, hub at rest or not) to the hubs observing it that plan
+        at this tick: the others never read it, nor does anyone read a status without idle drones."""
+        statuses = [self._hubs[report.hub].status(report) for report in reports if report.idle]
+        idle = {status.hub: status.idle for status in statuses if status is not None}
+        if idle:
+            t = reports[0].t
+            for h, observer in self._planning.items():
+                heard = {g: idle[g] for g in self._heard[h] if g in idle}
+                if heard:
+                    observer.hear_idle(t, heard)
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         planning = self._planning
@@ -92,7 +101,7 @@ class HubsInProcess:
             planning = self._planning
             for hub in self._observers[proposal.hub]:
                 if hub.hub in planning:
-                    hub.on_proposal(proposal)
+                    hub.hear_proposal(proposal)
         return proposal
 
     def next_round(self, t: int, r: int) -> None:

@@ -16,12 +16,16 @@ def deliver_every_message(monkeypatch):
             hub.on_proposal(proposal)
         return proposal
 
-    def deliver_status(transport, status):
-        for hub in transport._observers[status.hub]:
-            hub.on_status(status)
+    def deliver_statuses(transport, reports):
+        for report in reports:
+            status = transport._hubs[report.hub].status(report)
+            if status is not None:
+                for hub in transport._observers[status.hub]:
+                    hub.on_status(status)
 
     def send_reports(transport, reports, original=HubsInProcess.send_reports):
         original(transport, reports)
+        deliver_statuses(transport, reports)  # whoever plans
         if "quiet" not in transport.__dict__:
             transport.quiet = Quiet(transport._comm, sorted(transport._hubs))
         _, quiet = transport.quiet.tick(reports)
@@ -33,7 +37,7 @@ def deliver_every_message(monkeypatch):
     monkeypatch.setattr(HubsInProcess, "at_rest", lambda transport: False)  # no tick passes without them
     monkeypatch.setattr(HubsInProcess, "send_reports", send_reports)
     monkeypatch.setattr(HubsInProcess, "_deliver", deliver)
-    monkeypatch.setattr(HubsInProcess, "_deliver_status", deliver_status)
+    monkeypatch.setattr(HubsInProcess, "_deliver_statuses", lambda transport, reports: None)  # all of them above
 
 
 @pytest.fixture

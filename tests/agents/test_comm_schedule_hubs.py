@@ -41,14 +41,14 @@ def test_a_hub_hears_exactly_the_hubs_it_observes_at_each_tick(policy, monkeypat
             return original(self, msg)
         monkeypatch.setattr(Hub, name, spy)
     plannable = set()  # (hub, t) with an idle drone and a package to send it to
-    on_report = Hub.on_report
+    take_report = Hub.take_report
 
     def reported(self, report):
-        status = on_report(self, report)
-        if self.can_plan(report.t):
+        plans = take_report(self, report)
+        if plans:
             plannable.add((report.hub, report.t))
-        return status
-    monkeypatch.setattr(Hub, "on_report", reported)
+        return plans
+    monkeypatch.setattr(Hub, "take_report", reported)
     result = run_episode(config, 0)
     assert result.gammas == comm.gammas(50) and result.gammas[7] == 5 and result.gammas[40] == 2
     assert all(sender in comm.observed(receiver, comm.period(t)) for receiver, sender, t, _ in heard)

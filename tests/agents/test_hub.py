@@ -57,25 +57,25 @@ def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch,
     """Hub.at_rest's promise, on every report of runs in which every hub takes every report: after
     taking it, the hub holds the same packages and cannot plan."""
     rested = []
-    original = Hub.on_report
+    original = Hub.take_report
 
-    def on_report(hub, report):
+    def take_report(hub, report):
         rests = AT_REST(hub, report)
         if rests:
             hub._book.available(report.t)  # what expires by now is not the report's doing
         held = dict(hub._book._rows)
-        status = original(hub, report)
+        plans = original(hub, report)
         if rests:
             rested.append((hub.can_plan(report.t), held != hub._book._rows))
-        return status
+        return plans
 
-    monkeypatch.setattr(Hub, "on_report", on_report)
+    monkeypatch.setattr(Hub, "take_report", take_report)
     run_episode(_config(policy, graph, ties, schedule), 0)
     assert len(rested) > 100 and not any(can or changed for can, changed in rested)
 
 
 def _counted(monkeypatch, config):
-    calls = {"on_report": 0, "take_turn": 0, "on_proposal": 0}
+    calls = {"take_report": 0, "take_turn": 0, "hear_proposal": 0}
     for name in calls:
         original = getattr(Hub, name)
 
@@ -102,9 +102,9 @@ def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch
     assert repr(lean) == repr(full)  # repr: an undelivered package's time is nan
     # hub processes take turns exactly where the in-process hubs do: the world's quiet hubs are
     # exactly those that cannot plan when every hub takes every report
-    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
-    assert lean_calls["on_report"] < full_calls["on_report"]
-    assert lean_calls["on_proposal"] <= full_calls["on_proposal"] / 2
+    assert full_calls["take_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
+    assert lean_calls["take_report"] < full_calls["take_report"]
+    assert lean_calls["hear_proposal"] <= full_calls["hear_proposal"] / 2
 
 
 LIST_CASES = [dict(policy="ibr"), dict(policy="ibr", welfare="at-least-one", graph="ring", ties="random"),
