@@ -88,15 +88,19 @@ def counter_uniform_pair(key: int, a: int, b: int) -> float:
 class EpisodeStreams:
     """The independent random streams of one trial."""
 
-    tasks: np.random.Generator
+    tasks_seed: np.random.SeedSequence
     travel_key: int
     schedule_key: int
     ties_key: int
 
+    @functools.cached_property
+    def tasks(self) -> np.random.Generator:
+        """The package stream (made when first read: most builders of a trial want only a key)."""
+        return np.random.default_rng(self.tasks_seed)
+
     @classmethod
     def of(cls, seed: int, trial: int) -> EpisodeStreams:
-        tasks, travel, schedule, ties = _children(seed, trial)
-        return cls(tasks=np.random.default_rng(tasks), travel_key=travel, schedule_key=schedule, ties_key=ties)
+        return cls(*_children(seed, trial))
 
 
 @functools.lru_cache(maxsize=64)

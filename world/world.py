@@ -22,7 +22,7 @@ from __future__ import annotations
 import bisect
 import heapq
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,11 +30,12 @@ from world.comm_schedule import CommSchedule
 from world.messages import Arrival, ArrivalOutcome, TickReport
 from world.results import EpisodeResult, PackageOutcome
 from world.scenario import Scenario
-from world.streams import counter_uniform, pack
+from world.streams import counter_uniform, counter_uniform_words, pack
 from world.tasks import Task
 from world.travel import Spread, sample_one
 
 OUTBOUND, RETURN = 0, 1
+_DRAWN_UP_TO = 1 << 16  # drones x packages whose flights' uniforms a world draws when it is made
 _tuple = tuple.__new__
 
 
@@ -55,8 +56,7 @@ def trip(t: int, out: float, back: float, start: float) -> tuple[float, float, i
     return leaves, leaves + back, max(t + 1, math.ceil(leaves + back))
 
 
-@dataclass(frozen=True, slots=True)
-class Flight:
+class Flight(NamedTuple):
     """A drone's trip: out at ``depart``, at the package at ``arrive``, away from it at ``leave``
     (after waiting for the window), home at ``back``."""
 
@@ -79,18 +79,25 @@ class World:
         self._travel_key = travel_key
         self._factor = spread.half_width_factor()
         self._whole_minutes = whole_minutes
-        lat = np.array([k.lat for k in tasks])
-        lon = np.array([k.lon for k in tasks])
-        mu, visible = (scenario.mean_travel(lat, lon, [k.cell for k in tasks])
-                       if tasks else (np.zeros((0, scenario.n_hubs)),) * 2)
-        self._mu = mu.tolist()
-        self.visible = visible.astype(bool)
-        self._visible = self.visible.tolist()
+        # the scenario's rows, which the hubs of this process read too (read-only): one computation of each
+        rows = scenario.travel_rows([(k.lat, k.lon, k.cell) for k in tasks], spread)
+        self._mu: list[list[float]] = [row[0] for row in rows]
+        self._visible: list[list[bool]] = [row[2] for row in rows]
+        self.visible = np.array(self._visible, dtype=bool).reshape(len(tasks), scenario.n_hubs)
         self._by_reveal: dict[int, list[Task]] = {}
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
         self._reveals = sorted(self._by_reveal)  # the ticks at which some package is revealed
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
+        if tasks:
+            pack(RETURN, 0, n_drones - 1, len(tasks) - 1)  # every flight's counters in range
+        self._legs = [(pack(OUTBOUND, 0, d, 0), pack(RETURN, 0, d, 0)) for d in range(n_drones)]
+        # [leg][drone][package]: the uniform behind each flight leg, drawn at once (a scalar draw is a few
+        # dozen big-integer operations, a vectorised one a few numbers), unless there are too many
+        self._drawn: list[list[list[float]]] | None = None
+        if 0 < n_drones * len(tasks) <= _DRAWN_UP_TO:
+            words = np.array(self._legs, dtype=np.uint64).T[:, :, None] | np.arange(len(tasks), dtype=np.uint64)
+            self._drawn = counter_uniform_words(travel_key, words).tolist()
         self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
         self._idle_until = -math.inf  # -inf: not known
         self._away: list[tuple[int, int]] = []  # (idle from, drone) of the drones not in _idle, soonest first
@@ -261,11 +268,18 @@ class World:
         """The outbound and return times this drone would fly to this package: a pure function of the
         seed, the drone and the package (never of the dispatch time), so a clairvoyant schedule can read
         them before the episode. inf where the package is unreachable from the drone's hub."""
+        if not (0 <= task < len(self._mu) and 0 <= drone < len(self._legs)):
+            raise ValueError(f"no drone {drone} or no package {task}")
         mu = self._mu[task][self.hub_of[drone] - 1]
         if not math.isfinite(mu):
             return math.inf, math.inf
-        out = sample_one(counter_uniform(self._travel_key, pack(OUTBOUND, 0, drone, task)), mu, self._factor)
-        back = sample_one(counter_uniform(self._travel_key, pack(RETURN, 0, drone, task)), mu, self._factor)
+        if self._drawn is not None:
+            u_out, u_back = self._drawn[OUTBOUND][drone][task], self._drawn[RETURN][drone][task]
+        else:
+            out_word, back_word = self._legs[drone]  # pack(leg, 0, drone, 0): the package is the word's low field
+            key = self._travel_key
+            u_out, u_back = counter_uniform(key, out_word | task), counter_uniform(key, back_word | task)
+        out, back = sample_one(u_out, mu, self._factor), sample_one(u_back, mu, self._factor)
         if self._whole_minutes:  # the reference's sampler: whole minutes, at least one
             return max(1.0, float(round(out))), max(1.0, float(round(back)))
         return out, back
@@ -273,28 +287,33 @@ class World:
     def dispatch(self, t: int, hub: int, choices: tuple[tuple[int, int], ...]) -> list[str]:
         """Send hub's drones; returns the reasons of the dispatches refused (nothing applied for them)."""
         refused = []
+        sent = []
+        attempted, fresh = self._attempted[hub - 1], self._fresh[hub - 1]
         for drone, task_id in choices:
             why = self.check_dispatch(hub, drone, task_id, t)
             if why is not None:
                 refused.append(why)
                 self.rejected += 1
                 continue
-            task = self.tasks[task_id]
             out, back = self.flight_times(drone, task_id)
             heapq.heappush(self._events, (t + out, drone, task_id))
-            leaves, home, idle_from = trip(t, out, back, task.start)
-            self.flights[drone] = Flight(task_id, t, t + out, leaves, home)
+            leaves, home, idle_from = trip(t, out, back, self.tasks[task_id].start)
+            self.flights[drone] = _tuple(Flight, (task_id, t, t + out, leaves, home))  # the fields in order
             self._idle_from[drone] = idle_from
             if t < self._idle_until:  # no drone is back between the idle drones known and t: one fewer
-                self._idle[hub - 1] = tuple(d for d in self._idle[hub - 1] if d != drone)
                 heapq.heappush(self._away, (idle_from, drone))
-                self._idle_until = min(self._idle_until, idle_from)
+                if idle_from < self._idle_until:
+                    self._idle_until = idle_from
             else:
                 self._idle_until = -math.inf
-            self.dispatches += 1
-            self._attempted[hub - 1][task_id] = t
-            self._fresh[hub - 1].append(task_id)
+            sent.append(drone)
+            attempted[task_id] = t
+            fresh.append(task_id)
+        if sent:
+            self.dispatches += len(sent)
             self._any_fresh = True
+            if self._idle_until != -math.inf:
+                self._idle[hub - 1] = tuple(d for d in self._idle[hub - 1] if d not in sent)
         return refused
 
     def open_visible(self, hub: int, t: int) -> tuple[Task, ...]:

@@ -183,3 +183,33 @@ def test_a_dispatch_for_another_tick_than_the_clocks_leaves_the_reported_idle_dr
     for t in range(2, world._idle_from[0] + 2):
         idle = world.idle_drones(t)
         assert world.begin_tick(t)[0].idle == tuple(d for d in idle if world.hub_of[d] == 1)
+
+
+@pytest.mark.parametrize("case", [dict(), dict(depots=10, drones=100, seed=2), dict(spread="half-width", seed=7)])
+def test_flight_times_drawn_when_the_world_is_made_are_the_counter_hash_of_each_leg(monkeypatch, case):
+    """A world draws every flight leg's uniform at once; each is the scalar hash of (leg, drone,
+    package), as a world too large to draw them ahead computes it at each flight."""
+    import world.world as world_module
+    from world.streams import counter_uniform, pack
+    from world.travel import sample_one
+
+    drawn = Episode.build(load(**case), 0).world
+    assert drawn._drawn is not None
+    monkeypatch.setattr(world_module, "_DRAWN_UP_TO", 0)
+    one_by_one = Episode.build(load(**case), 0).world
+    assert one_by_one._drawn is None
+    factor = drawn._factor
+    for drone in range(len(drawn.hub_of)):
+        for k in drawn.tasks:
+            times = drawn.flight_times(drone, k.id)
+            assert times == one_by_one.flight_times(drone, k.id)
+            mu = drawn._mu[k.id][drawn.hub_of[drone] - 1]
+            if math.isfinite(mu):
+                assert times == tuple(sample_one(counter_uniform(drawn._travel_key, pack(leg, 0, drone, k.id)), mu,
+                                                 factor) for leg in (0, 1))
+            else:
+                assert times == (math.inf, math.inf)
+    with pytest.raises(ValueError, match="no drone"):
+        drawn.flight_times(len(drawn.hub_of), 0)
+    with pytest.raises(ValueError, match="no package"):
+        drawn.flight_times(0, -1)
