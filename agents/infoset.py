@@ -231,18 +231,20 @@ class TaskBook:
         self.attempted: set[int] = set()
 
     def add(self, tasks: tuple[Task, ...] | list[Task]) -> None:
-        if not tasks:
-            return
         rows, attempted = self._rows, self.attempted
-        fresh = [k for k in tasks if k.id not in rows and k.id not in attempted]
-        if not fresh:
-            return
-        travel = self._scenario.travel_rows([(k.lat, k.lon, k.cell) for k in fresh], self._spread)
-        for k, (mu, inv, in_range) in zip(fresh, travel):
+        table = self._scenario.travel_table(self._spread)
+        for k in tasks:  # a loop, no comprehension: most reports bring one package, already in the table
+            if k.id in rows or k.id in attempted:
+                continue
+            travel = table.get((k.lat, k.lon, k.cell))
+            if travel is None:  # not made in this process yet: those of every package of the report at once
+                self._scenario.travel_rows([(j.lat, j.lon, j.cell) for j in tasks], self._spread)
+                travel = table[k.lat, k.lon, k.cell]
+            mu, inv, in_range = travel
             rows[k.id] = (k.start, k.deadline, mu, inv, in_range)
             if k.deadline < self._earliest:
                 self._earliest = k.deadline
-        self._sorted = None
+            self._sorted = None
 
     @property
     def empty(self) -> bool:
@@ -251,8 +253,7 @@ class TaskBook:
 
     def holds_any(self, tasks) -> bool:
         """Whether some of these packages is known and not attempted."""
-        rows = self._rows
-        return any(k in rows for k in tasks)
+        return not self._rows.keys().isdisjoint(tasks)
 
     def mark_attempted(self, tasks) -> None:
         if not tasks:

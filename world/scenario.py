@@ -201,14 +201,21 @@ class Scenario:
     def _rows(self) -> dict[Spread, dict[tuple, tuple[list[float], list[float], list[bool]]]]:
         return {}
 
+    def travel_table(self, spread: Spread = Spread.STD) -> dict[tuple[float, float, int],
+                                                                tuple[list[float], list[float], list[bool]]]:
+        """The rows :meth:`travel_rows` made so far under ``spread``, by location (to be read, not
+        written: a location's row may be looked up here first, and made by :meth:`travel_rows`)."""
+        rows = self._rows.get(spread)  # per spread: no (location, spread) key made and hashed per location
+        if rows is None:
+            rows = self._rows[spread] = {}
+        return rows
+
     def travel_rows(self, locations: list[tuple[float, float, int]], spread: Spread = Spread.STD
                     ) -> list[tuple[list[float], list[float], list[bool]]]:
         """Per (lat, lon, cell) location: :meth:`mean_travel`'s row (mu from each hub), its
         :func:`~world.travel.inverse_half_width` under ``spread`` and whether each hub senses it;
         remembered per location, since in one process every hub that senses a package asks."""
-        rows = self._rows.get(spread)  # per spread: no (location, spread) key made and hashed per location
-        if rows is None:
-            rows = self._rows[spread] = {}
+        rows = self.travel_table(spread)
         try:
             return [rows[loc] for loc in locations]
         except KeyError:

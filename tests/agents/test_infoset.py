@@ -66,3 +66,35 @@ def test_travel_rows_made_at_once_are_those_made_one_by_one():
         one_by_one = [scenario.travel_rows([loc], config.planner)[0] for loc in locations]
         assert repr(at_once) == repr(one_by_one)
     scenario._rows.clear()
+
+
+def test_a_book_makes_the_rows_it_misses_as_the_scenario_makes_them(monkeypatch):
+    """TaskBook.add reads a package's row in the scenario's table, and makes those of a whole report at
+    once when one is missing (a hub process, whose rows nobody made before): the same rows either way."""
+    from world.scenario import Scenario
+
+    config = load_config()
+    scenario = setup.scenario(config)
+    world = setup.world(config, 2)
+    made = []
+    travel_rows = Scenario.travel_rows
+    monkeypatch.setattr(Scenario, "travel_rows", lambda s, locations, spread: (made.append(len(locations)),
+                                                                               travel_rows(s, locations, spread))[1])
+    books = {}
+    for when in ("cold", "warm"):
+        if when == "cold":
+            scenario._rows.clear()
+        made.clear()
+        books[when] = [TaskBook(scenario, config.planner) for _ in range(scenario.n_hubs)]
+        for t in range(config.horizon):  # as the reports bring them: a tick's packages together
+            for h, book in enumerate(books[when]):
+                book.add(tuple(k for k in world.tasks if k.reveal == t and world.visible[k.id, h]))
+        assert (sum(made) > 0) == (when == "cold")
+    scenario._rows.clear()
+    for cold, warm in zip(books["cold"], books["warm"]):
+        assert cold._rows.keys() == warm._rows.keys() and len(cold._rows) > 5
+        expected = scenario.travel_rows([(world.tasks[k].lat, world.tasks[k].lon, world.tasks[k].cell)
+                                         for k in cold._rows], config.planner)
+        assert repr(list(cold._rows.values())) == repr(list(warm._rows.values()))
+        assert repr([row[2:] for row in cold._rows.values()]) == repr(expected)
+    scenario._rows.clear()
