@@ -54,23 +54,20 @@ class HubsInProcess:
         self._heard = self._heard_in[0]
         self._scheduled = self._comm.scheduled
         self._statuses = any(hub.policy.plans_for_peers for hub in hubs.values())
-        self._took: list[Hub] = []  # the hubs that took this tick's report
-        self._planning: dict[int, Hub] = {}  # ... and can plan: they alone take turns and hear their peers
+        self._planning: dict[int, Hub] = {}  # the hubs that took this tick's report and can plan: they alone
+        # take turns, hear their peers and the commit
 
     def send_reports(self, reports: list[TickReport]) -> None:
         if self._scheduled:
             k = self._comm.period(reports[0].t)
             self._observers, self._heard = self._by_period[k], self._heard_in[k]
         hubs = self._hubs
-        took: list[Hub] = []
         planning: dict[int, Hub] = {}
         for report in reports:
             hub = hubs[report.hub]
-            if not hub.at_rest(report):
-                took.append(hub)
-                if hub.take_report(report):
-                    planning[report.hub] = hub
-        self._took, self._planning = took, planning
+            if not hub.at_rest(report) and hub.take_report(report):
+                planning[report.hub] = hub
+        self._planning = planning
         if planning and self._statuses:
             self._deliver_statuses(reports)
 
@@ -88,11 +85,17 @@ class HubsInProcess:
 
     def proposals(self, t: int, r: int) -> dict[int, Proposal]:
         planning = self._planning
-        if len(planning) < 2:  # nobody (most ticks) or one hub: the order of turns does not matter
-            return {h: self._deliver(hub.take_turn(t, r)) for h, hub in planning.items()}
         heard = {}
-        for phase in self._schedule.phases(t, r):
-            for proposal in [planning[h].take_turn(t, r) for h in phase if h in planning]:
+        if len(planning) < 2:  # one hub: the order of turns does not matter
+            for h, hub in planning.items():
+                heard[h] = self._deliver(hub.take_turn(t, r))
+            return heard
+        for phase in self._schedule.phases(t, r):  # loops, no comprehensions: most phases are one hub
+            made = []
+            for h in phase:
+                if h in planning:
+                    made.append(planning[h].take_turn(t, r))
+            for proposal in made:
                 heard[proposal.hub] = self._deliver(proposal)
         return heard
 
@@ -108,7 +111,7 @@ class HubsInProcess:
         pass
 
     def commit(self, commit: Commit) -> None:
-        for hub in self._took:
+        for hub in self._planning.values():  # the others heard nothing of the tick to forget
             hub.on_commit(commit)
 
     def at_rest(self) -> bool:

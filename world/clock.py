@@ -11,6 +11,7 @@ business: in-process calls (:mod:`comms.local`) or Zenoh messages (:mod:`comms.b
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Protocol
 
@@ -19,6 +20,9 @@ from world.messages import Commit, Proposal, TickReport
 from world.optimum import StepWelfare
 from world.results import EpisodeResult
 from world.world import World
+
+_idle = operator.attrgetter("idle")
+_tuple = tuple.__new__
 
 
 class Transport(Protocol):
@@ -87,7 +91,7 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
             transport.send_reports(reports)
             resting = at_rest is not None and at_rest()
             rounds = 1 if resting else settle(round_, max_rounds)  # resting: every proposal would be empty
-            someone_idle = any(report.idle for report in reports)
+            someone_idle = any(map(_idle, reports))
         idle = world.idle_drones(t) if welfare is not None else ()
         if proposals:
             for h, proposal in sorted(proposals.items()):
@@ -97,7 +101,7 @@ def run_world(world: World, transport: Transport, horizon: int, max_rounds: int,
             welfare.record(t, idle, {d: world.flights[d].task for d in idle
                                      if d in world.flights and world.flights[d].depart == t})
         if not quiet:
-            transport.commit(Commit(t, rounds))
+            transport.commit(_tuple(Commit, (t, rounds, ())))  # the fields in order, as the world's reports
             if resting:
                 quiet_until = world.quiet_until(t)
         if world.has_active_packages(t):

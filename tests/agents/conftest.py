@@ -29,9 +29,9 @@ def deliver_every_message(monkeypatch):
         if "quiet" not in transport.__dict__:
             transport.quiet = Quiet(transport._comm, sorted(transport._hubs))
         _, quiet = transport.quiet.tick(reports)
-        for hub in transport._took:
+        for hub in transport._hubs.values():  # every hub took its report
             hub.told_quiet(hub.t, quiet.get(hub.hub, ()))
-        transport._planning = {hub.hub: hub for hub in transport._took if hub.speaks}
+        transport._planning = {h: hub for h, hub in transport._hubs.items() if hub.speaks}
 
     monkeypatch.setattr(Hub, "at_rest", lambda hub, report: False)
     monkeypatch.setattr(HubsInProcess, "at_rest", lambda transport: False)  # no tick passes without them

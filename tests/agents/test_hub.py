@@ -74,6 +74,29 @@ def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch,
     assert len(rested) > 100 and not any(can or changed for can, changed in rested)
 
 
+@pytest.mark.parametrize("policy,graph,ties,schedule", CASES)
+def test_what_in_process_hubs_hear_unchecked_would_pass_the_checks(monkeypatch, policy, graph, ties, schedule):
+    """In-process, the hubs hear each other's statuses and proposals without the checks a message from
+    another process takes (:meth:`Hub.on_status`, :meth:`Hub.on_proposal`): every one would pass them."""
+    heard = []
+    hear_idle, hear_proposal = Hub.hear_idle, Hub.hear_proposal
+
+    def idle(hub, t, peers):
+        heard.extend(hub._impossible(g, t, drones) for g, drones in peers.items())
+        heard.extend(f"hub {g} has no idle drone" for g, drones in peers.items() if not drones)
+        return hear_idle(hub, t, peers)
+
+    def proposal(hub, p):
+        heard.append(hub._impossible(p.hub, p.t, [d for d, _ in p.choices]))
+        heard.append(None if 1 <= p.round <= hub.policy.max_rounds and p.t == hub.t else f"round {p.round}")
+        return hear_proposal(hub, p)
+
+    monkeypatch.setattr(Hub, "hear_idle", idle)
+    monkeypatch.setattr(Hub, "hear_proposal", proposal)
+    run_episode(_config(policy, graph, ties, schedule), 0)
+    assert len(heard) > (20 if graph != "empty" else -1) and not any(heard)
+
+
 def _counted(monkeypatch, config):
     calls = {"take_report": 0, "take_turn": 0, "hear_proposal": 0}
     for name in calls:
