@@ -57,25 +57,48 @@ def test_a_hub_it_calls_at_rest_cannot_plan_after_taking_its_report(monkeypatch,
     """Hub.at_rest's promise, on every report of runs in which every hub takes every report: after
     taking it, the hub holds the same packages and cannot plan."""
     rested = []
-    original = Hub.on_report
+    original = Hub.take_report
 
-    def on_report(hub, report):
+    def take_report(hub, report):
         rests = AT_REST(hub, report)
         if rests:
             hub._book.available(report.t)  # what expires by now is not the report's doing
         held = dict(hub._book._rows)
-        status = original(hub, report)
+        plans = original(hub, report)
         if rests:
             rested.append((hub.can_plan(report.t), held != hub._book._rows))
-        return status
+        return plans
 
-    monkeypatch.setattr(Hub, "on_report", on_report)
+    monkeypatch.setattr(Hub, "take_report", take_report)
     run_episode(_config(policy, graph, ties, schedule), 0)
     assert len(rested) > 100 and not any(can or changed for can, changed in rested)
 
 
+@pytest.mark.parametrize("policy,graph,ties,schedule", CASES)
+def test_what_in_process_hubs_hear_unchecked_would_pass_the_checks(monkeypatch, policy, graph, ties, schedule):
+    """In-process, the hubs hear each other's statuses and proposals without the checks a message from
+    another process takes (:meth:`Hub.on_status`, :meth:`Hub.on_proposal`): every one would pass them."""
+    heard = []
+    hear_idle, hear_proposal = Hub.hear_idle, Hub.hear_proposal
+
+    def idle(hub, t, peers):
+        heard.extend(hub._impossible(g, t, drones) for g, drones in peers.items())
+        heard.extend(f"hub {g} has no idle drone" for g, drones in peers.items() if not drones)
+        return hear_idle(hub, t, peers)
+
+    def proposal(hub, p):
+        heard.append(hub._impossible(p.hub, p.t, [d for d, _ in p.choices]))
+        heard.append(None if 1 <= p.round <= hub.policy.max_rounds and p.t == hub.t else f"round {p.round}")
+        return hear_proposal(hub, p)
+
+    monkeypatch.setattr(Hub, "hear_idle", idle)
+    monkeypatch.setattr(Hub, "hear_proposal", proposal)
+    run_episode(_config(policy, graph, ties, schedule), 0)
+    assert len(heard) > (20 if graph != "empty" else -1) and not any(heard)
+
+
 def _counted(monkeypatch, config):
-    calls = {"on_report": 0, "take_turn": 0, "on_proposal": 0}
+    calls = {"take_report": 0, "take_turn": 0, "hear_proposal": 0}
     for name in calls:
         original = getattr(Hub, name)
 
@@ -102,9 +125,9 @@ def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch
     assert repr(lean) == repr(full)  # repr: an undelivered package's time is nan
     # hub processes take turns exactly where the in-process hubs do: the world's quiet hubs are
     # exactly those that cannot plan when every hub takes every report
-    assert full_calls["on_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
-    assert lean_calls["on_report"] < full_calls["on_report"]
-    assert lean_calls["on_proposal"] <= full_calls["on_proposal"] / 2
+    assert full_calls["take_report"] == 5 * config.horizon and full_calls["take_turn"] == lean_calls["take_turn"] > 0
+    assert lean_calls["take_report"] < full_calls["take_report"]
+    assert lean_calls["hear_proposal"] <= full_calls["hear_proposal"] / 2
 
 
 LIST_CASES = [dict(policy="ibr"), dict(policy="ibr", welfare="at-least-one", graph="ring", ties="random"),
