@@ -124,6 +124,12 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
     slack = eps / (8 * columns)
     small = min(n, m)
     transposed = n > m
+
+    def drone_weights() -> list[list[float]]:  # each drone's row of the try's weights
+        key = tuple(tasks)
+        return [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
+                for d, g in zip(drones, of)]
+
     if small > 2:
         from scipy.optimize import linear_sum_assignment
 
@@ -131,9 +137,7 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
             base = np.array(bases)[of]
             weight = np.where(base > 0.0, base + scale * pair_hash(np.array(drones), np.array(tasks)), 0.0)
         else:
-            key = tuple(tasks)
-            weight = np.array([[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
-                               for d, g in zip(drones, of)])
+            weight = np.array(drone_weights())
         r, c = linear_sum_assignment(weight, maximize=True)
         pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if rows[of[i]][j] > 0.0]
     else:
@@ -150,9 +154,7 @@ def small_assignment(rows: Sequence[Sequence[float]], of: list[int], drones: lis
                         column[first:stop] = [b + scale * _pair(d, task) for d in drones[first:stop]]
                 members.append(column)
         else:
-            key = tuple(tasks)
-            members = [[b + scale * h if b > 0.0 else 0.0 for b, h in zip(bases[g], _pair_row(d, key))]
-                       for d, g in zip(drones, of)]
+            members = drone_weights()
         if small == 1:
             side = members[0]
             w = max(side)
