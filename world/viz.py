@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from world.scenario import EARTH_RADIUS_KM
 from world.tasks import Task
-from world.world import World
+from world.world import Flight, World, drone_positions, package_states
 
 RECENT = 15.0
 """Minutes an ended package stays on the map."""
@@ -44,17 +44,13 @@ def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
-def tick_geojson(world: World, t: int) -> dict:
-    """Drones, and packages open or ended in the last ``RECENT`` minutes, at step t."""
-    return map_geojson(t, world.drone_positions(float(t)), world.hub_of, world.package_states(t))
-
-
-def map_geojson(t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]],
+def map_geojson(t: int, positions: Sequence[tuple[float, float]], hub_of: list[int], states: list[tuple[Task, str]],
                 point: Callable[..., Any] = _point) -> dict:
-    """:func:`tick_geojson` from what it reads of the world at step t (so that it can be built later);
-    each feature is ``point``'s (:class:`MapText` makes them text)."""
+    """Drones, and packages open or ended in the last ``RECENT`` minutes, at step t, from what the
+    map reads of the world then (:meth:`World.drone_positions`, :meth:`World.package_states`); each
+    feature is ``point``'s (:class:`MapText` makes them text)."""
     features = [point(lat, lon, COLOURS["drone"], name=f"drone {d}", hub=hub_of[d])
-                for d, (lat, lon) in enumerate(positions.tolist())]
+                for d, (lat, lon) in enumerate(positions)]
     features += [point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
                  for k, state in states if state == "open" or k.deadline >= t - RECENT]
     return {"type": "FeatureCollection", "features": features}
@@ -68,7 +64,8 @@ class MapText:
     def __init__(self) -> None:
         self._before: dict[tuple, str] = {}
 
-    def __call__(self, t: int, positions: np.ndarray, hub_of: list[int], states: list[tuple[Task, str]]) -> str:
+    def __call__(self, t: int, positions: Sequence[tuple[float, float]], hub_of: list[int],
+                 states: list[tuple[Task, str]]) -> str:
         before: dict[tuple, str] = self._before
         now: dict[tuple, str] = {}
 
@@ -83,3 +80,49 @@ class MapText:
         features = map_geojson(t, positions, hub_of, states, point)["features"]
         self._before = now
         return '{"type": "FeatureCollection", "features": [' + ", ".join(features) + "]}"
+
+
+class MapChanges(NamedTuple):
+    """What changed in what the map reads of a world up to step t: the flights begun and the
+    deliveries resolved since the changes before."""
+
+    t: int
+    flights: list[tuple[int, Flight]]  # (drone, its new last flight)
+    deliveries: list[tuple[int, tuple[int, float]]]  # (package, (drone, time))
+
+
+class MapFeed:
+    """The changes of one world tick by tick, a few small tuples each: all that a :class:`MapMirror`
+    in another process needs to draw the world's map (a flight is a new tuple at each dispatch)."""
+
+    def __init__(self) -> None:
+        self._flights: dict[int, Flight] = {}
+        self._deliveries = 0
+
+    def __call__(self, world: World, t: int) -> MapChanges:
+        sent = self._flights
+        flights = [(d, f) for d, f in world.flights.items() if sent.get(d) is not f]
+        sent.update(flights)
+        deliveries = world.deliveries_since(self._deliveries)
+        self._deliveries += len(deliveries)
+        return MapChanges(t, flights, deliveries)
+
+
+class MapMirror:
+    """The map's text of one world, step after step, from its packages and hubs and the changes its
+    :class:`MapFeed` gives: the text :class:`MapText` makes from the world itself."""
+
+    def __init__(self, hubs: list[tuple[float, float]], hub_of: list[int], tasks: list[Task]) -> None:
+        self._hubs = hubs
+        self._hub_of = hub_of
+        self._tasks = tasks
+        self._flights: dict[int, Flight] = {}
+        self._completed: dict[int, tuple[int, float]] = {}
+        self._text = MapText()
+
+    def __call__(self, changes: MapChanges) -> str:
+        t = changes.t
+        self._flights.update(changes.flights)
+        self._completed.update(changes.deliveries)
+        return self._text(t, drone_positions(self._hubs, self._hub_of, self._tasks, self._flights, float(t)),
+                          self._hub_of, package_states(self._tasks, self._completed, t))

@@ -20,8 +20,11 @@ when the world dispatched a drone to it, whatever a peer's proposal said.
 from __future__ import annotations
 
 import bisect
+import functools
 import heapq
+import itertools
 import math
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -65,6 +68,44 @@ class Flight(NamedTuple):
     arrive: float
     leave: float
     back: float
+
+
+def drone_positions(hubs: Sequence[tuple[float, float]], hub_of: Sequence[int], tasks: Sequence[Task],
+                    flights: Mapping[int, Flight], time: float) -> list[tuple[float, float]]:
+    """(latitude, longitude) of every drone at ``time``, given each drone's last flight, flying straight
+    lines at constant speed: at its hub (1..H in ``hubs``) unless it is on its way."""
+    pos = [hubs[h - 1] for h in hub_of]
+    for drone, f in flights.items():
+        if time >= f.back:
+            continue
+        home_lat, home_lon = pos[drone]
+        k = tasks[f.task]
+        if time < f.arrive:
+            share = max((time - f.depart) / (f.arrive - f.depart), 0.0) if f.arrive > f.depart else 1.0
+            pos[drone] = (home_lat + share * (k.lat - home_lat), home_lon + share * (k.lon - home_lon))
+        elif time < f.leave:
+            pos[drone] = (k.lat, k.lon)
+        else:
+            share = (time - f.leave) / (f.back - f.leave) if f.back > f.leave else 1.0
+            pos[drone] = (k.lat + share * (home_lat - k.lat), k.lon + share * (home_lon - k.lon))
+    return pos
+
+
+def package_states(tasks: Sequence[Task], completed: Mapping[int, tuple[int, float]], t: int) -> list[tuple[Task, str]]:
+    """Every package revealed by t with its state at t: open, delivered (``completed``: package ->
+    (drone, time)) or late."""
+    states = []
+    for k in tasks:
+        if k.reveal > t:
+            continue
+        done = completed.get(k.id)
+        if done is not None and done[1] <= t:
+            states.append((k, "delivered"))
+        elif k.deadline < t and done is None:
+            states.append((k, "late"))
+        else:
+            states.append((k, "open"))
+    return states
 
 
 class World:
@@ -327,40 +368,22 @@ class World:
         return report._replace(new_tasks=self.open_visible(report.hub, report.t),
                                attempted=self.attempted_known(report.hub))
 
-    def drone_positions(self, time: float) -> np.ndarray:
-        """(n, 2) latitude, longitude of every drone at ``time``, flying straight lines at constant speed."""
-        hubs = self.scenario.hubs
-        pos = hubs[np.array(self.hub_of) - 1].copy()
-        for drone, f in self.flights.items():
-            if time >= f.back:
-                continue
-            home = hubs[self.hub_of[drone] - 1]
-            k = self.tasks[f.task]
-            there = np.array([k.lat, k.lon])
-            if time < f.arrive:
-                share = (time - f.depart) / (f.arrive - f.depart) if f.arrive > f.depart else 1.0
-                pos[drone] = home + max(share, 0.0) * (there - home)
-            elif time < f.leave:
-                pos[drone] = there
-            else:
-                share = (time - f.leave) / (f.back - f.leave) if f.back > f.leave else 1.0
-                pos[drone] = there + share * (home - there)
-        return pos
+    @functools.cached_property
+    def hub_locations(self) -> list[tuple[float, float]]:
+        """(latitude, longitude) of each hub 1..H."""
+        return [(lat, lon) for lat, lon in self.scenario.hubs.tolist()]
+
+    def drone_positions(self, time: float) -> list[tuple[float, float]]:
+        """(latitude, longitude) of every drone at ``time`` (:func:`drone_positions`)."""
+        return drone_positions(self.hub_locations, self.hub_of, self.tasks, self.flights, time)
 
     def package_states(self, t: int) -> list[tuple[Task, str]]:
-        """Every package revealed by t with its state: open, delivered or late."""
-        states = []
-        for k in self.tasks:
-            if k.reveal > t:
-                continue
-            done = self._completed.get(k.id)
-            if done is not None and done[1] <= t:
-                states.append((k, "delivered"))
-            elif k.deadline < t and done is None:
-                states.append((k, "late"))
-            else:
-                states.append((k, "open"))
-        return states
+        """Every package revealed by t with its state (:func:`package_states`)."""
+        return package_states(self.tasks, self._completed, t)
+
+    def deliveries_since(self, seen: int) -> list[tuple[int, tuple[int, float]]]:
+        """(package, (drone, time)) of the deliveries after the first ``seen``, in the order they were resolved."""
+        return list(itertools.islice(self._completed.items(), seen, None))
 
     def finish(self, horizon: int) -> EpisodeResult:
         """Resolve every arrival up to the horizon and account for every package."""

@@ -59,8 +59,11 @@ class Node:
         token.undeclare()
 
     def publish(self, key: str, msg: Wire) -> None:
-        self.session.put(key, msg.model_dump_json(),
-                         encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(schema_name(msg)),
+        self.put(key, msg.model_dump_json(), schema_name(msg))
+
+    def put(self, key: str, payload: str | bytes, schema: str) -> None:
+        """A message already made (``payload``, the JSON of a model whose schema is ``schema``)."""
+        self.session.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(schema),
                          congestion_control=zenoh.CongestionControl.BLOCK)
         self._last_put = time.monotonic()
 

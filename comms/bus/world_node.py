@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import gc
 import json
-import queue
+import os
+import signal
 import sys
 import threading
 import time
 from collections.abc import Set as AbstractSet
+from multiprocessing.connection import Connection
 
 import zenoh
 
@@ -28,7 +30,7 @@ from world.clock import run_world
 from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.quiet import Quiet
-from world.viz import MapText, hubs_geojson
+from world.viz import MapChanges, MapFeed, MapMirror, hubs_geojson
 from world.world import drone_hubs
 
 
@@ -289,39 +291,121 @@ class ZenohTransport:
 
 
 class MapTopic:
-    """Each tick's map (``P/world/viz/map``), built and published on a thread of its own, off the
-    lockstep's path: the loop only takes what the map shows of the tick (the drones' positions, the
-    packages' states), and the thread works while the loop waits for the hubs. Every tick's map is
-    published, in order; :meth:`flush` waits until all of them are."""
+    """Each tick's map (``P/world/viz/map``), built in a process of its own and published, in order,
+    from a thread of the world's: the loop only hands over what changed in the world at the tick
+    (:class:`MapFeed`, a few small tuples), and the builder (:class:`MapMirror`) makes the text while
+    the loop goes on. Built on a thread of the loop's process, the map held the interpreter's lock
+    that the loop and its subscriber needed (the loop ran at two thirds of its pace without maps).
 
-    def __init__(self, node: Node, hub_of: list[int]) -> None:
-        self._node = node
+    The builder is forked before the world's session opens (a fork copies no Zenoh threads then);
+    if it fails, the maps stop and the run goes on. :meth:`flush` waits until every map handed over
+    is published."""
+
+    def __init__(self, hub_of: list[int]) -> None:
         self._hub_of = hub_of
-        self._text = MapText()
-        self._pending: queue.Queue = queue.Queue()
+        to_builder, self._to = _pipe()
+        self._from, from_builder = _pipe()
+        self._pid = os.fork()
+        if self._pid == 0:  # the builder
+            code = 1
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                self._to.close()
+                self._from.close()
+                _build_maps(to_builder, from_builder)
+                code = 0
+            finally:
+                os._exit(code)
+        to_builder.close()
+        from_builder.close()
+        self._feed = MapFeed()
+        self._done = threading.Condition()
+        self._handed = self._published = 0
+        self._ended = False
+        self._thread: threading.Thread | None = None
+
+    def start(self, node: Node) -> None:
+        """Publish the maps on ``node`` from now on."""
+        self._node = node
         self._thread = threading.Thread(target=self._publish, name="map", daemon=True)
         self._thread.start()
 
+    def begin(self, world) -> None:
+        """A trial begins with this world."""
+        self._feed = MapFeed()
+        self._hand(("trial", world.hub_locations, self._hub_of, world.tasks))
+
     def tick(self, world, t: int) -> None:
-        self._pending.put((t, world.drone_positions(float(t)), world.package_states(t)))
+        if self._hand(self._feed(world, t)):
+            with self._done:
+                self._handed += 1
+
+    def _hand(self, item) -> bool:
+        if self._ended:
+            return False
+        try:
+            self._to.send(item)
+            return True
+        except OSError:  # the builder is gone: said by the thread
+            return False
 
     def _publish(self) -> None:
-        while (item := self._pending.get()) is not None:
-            t, positions, states = item
+        schema = wire.schema_name_of(wire.GeoJSON)
+        while True:
             try:
-                self._node.publish(self._node.keys.viz_map, wire.GeoJSON(
-                    geojson=self._text(t, positions, self._hub_of, states)))
+                payload = self._from.recv_bytes()
+            except (EOFError, OSError):
+                break
+            try:
+                self._node.put(self._node.keys.viz_map, payload, schema)
             except (zenoh.ZError, ValueError) as e:  # a lost map must not stop the maps after it
-                print(f"world: map of tick {t} not published: {e}", file=sys.stderr, flush=True)
-            finally:
-                self._pending.task_done()
+                print(f"world: a map not published: {e}", file=sys.stderr, flush=True)
+            with self._done:
+                self._published += 1
+                self._done.notify_all()
+        with self._done:
+            if not self._ended:
+                print("world: the map builder ended: no more maps", file=sys.stderr, flush=True)
+            self._ended = True
+            self._done.notify_all()
 
     def flush(self) -> None:
-        self._pending.join()
+        with self._done:
+            self._done.wait_for(lambda: self._ended or self._published >= self._handed)
 
     def close(self) -> None:
-        self._pending.put(None)
-        self._thread.join()
+        with self._done:
+            if self._published < self._handed:
+                self._done.wait_for(lambda: self._ended or self._published >= self._handed, timeout=2.0)
+            self._ended = True
+        self._to.close()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        os.waitpid(self._pid, 0)
+        self._from.close()
+
+
+def _pipe() -> tuple[Connection, Connection]:
+    read, write = os.pipe()
+    return Connection(read, writable=False), Connection(write, readable=False)
+
+
+def _build_maps(changes: Connection, maps: Connection) -> None:
+    """In the builder: a trial's packages and hubs, then its changes tick by tick, each answered
+    with its map's message, until the world closes the pipe."""
+    mirror: MapMirror | None = None
+    while True:
+        try:
+            item = changes.recv()
+        except EOFError:
+            return
+        if isinstance(item, MapChanges):
+            assert mirror is not None
+            maps.send_bytes(wire.GeoJSON(geojson=mirror(item)).model_dump_json().encode())
+        else:
+            _, hubs, hub_of, tasks = item
+            mirror = MapMirror(hubs, hub_of, tasks)
 
 
 def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
@@ -338,10 +422,11 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
          wait_for: AbstractSet[str] = frozenset(), start_timeout: float = 60.0, round_timeout: float = 10.0,
          realtime: float | None = None, viz: bool = True, spare: int | None = None) -> int:
     """Run config.trials trials; print one ResultsMsg JSON line per trial on stdout."""
-    node = Node(conf, wire.Keys(run), WORLD, spare=spare, stop=stop)
     hubs = list(range(1, config.depots + 1))
-    maps: MapTopic | None = None
+    maps = MapTopic(drone_hubs(config.drones, config.depots)) if viz else None  # before the session opens
+    node: Node | None = None
     try:
+        node = Node(conf, wire.Keys(run), WORLD, spare=spare, stop=stop)
         # what the first trial needs, made while the other roles start
         max_rounds = make_policy(config).max_rounds
         scenario = setup.scenario(config)
@@ -360,15 +445,17 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
         node.publish(node.keys.info, wire.RunInfo(
             run=run, config=config.model_dump_json(), hubs=tuple(map(tuple, scenario.hubs.tolist())),
             edges=tuple(sorted(config.comm_graph().edges))))
-        if viz:
+        if maps is not None:
             node.publish(node.keys.viz_hubs, wire.GeoJSON(geojson=json.dumps(
                 hubs_geojson(scenario.hubs, scenario.sensing_radius_km))))
-            maps = MapTopic(node, drone_hubs(config.drones, config.depots))
+            maps.start(node)
         for trial in range(config.trials):
             world = first if trial == 0 else setup.world(config, trial)
             transport = ZenohTransport(node, liveness, config, trial, world, round_timeout=round_timeout,
                                        stop=stop, realtime=realtime)
             node.publish(node.keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))
+            if maps is not None:
+                maps.begin(world)
 
             def on_tick(t: int, world=world, trial=trial) -> None:
                 if maps is not None:
@@ -403,4 +490,5 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
     finally:
         if maps is not None:
             maps.close()
-        node.close()
+        if node is not None:
+            node.close()

@@ -183,6 +183,30 @@ def test_recording_carries_foxglove_map_topics(run):
         assert 37.6 < lat < 37.9 and -122.6 < lon < -122.3
 
 
+def test_the_recorded_map_of_every_tick_is_the_worlds(run):
+    """Built in a process of its own from the world's changes, each trial's maps are recorded in tick
+    order, one per tick, each the text of the whole map of the in-process world at that tick."""
+    from comms.local import Episode
+    from world.clock import run_world
+    from world.viz import map_geojson
+
+    rec = read(run[0]["mcap"])
+    config = rec.config()
+    texts = [wire.GeoJSON.model_validate_json(m.data).geojson for m in rec.messages if m.topic.endswith("/viz/map")]
+    expected = []
+
+    def whole_map(t, world):
+        expected.append(json.dumps(map_geojson(t, world.drone_positions(float(t)), world.hub_of,
+                                               world.package_states(t))))
+
+    for trial in range(config.trials):
+        episode = Episode.build(config, trial)
+        run_world(episode.world, episode.transport(), config.horizon, episode.policy.max_rounds,
+                  on_tick=lambda t, world=episode.world: whole_map(t, world))
+    assert len(texts) == len(expected) == config.trials * config.horizon
+    assert texts == expected
+
+
 def test_live_bridge_forwards_to_a_foxglove_sink(run, tmp_path):
     import foxglove
 
