@@ -8,7 +8,10 @@ cannot plan it takes no turn, and it waits for the proposals of none of the obse
 names so (:meth:`Hub.told_quiet`). All messages are handled on the one subscriber thread, in arrival
 order. Under a graph schedule it publishes on the keys of the tick's period, and the router lets it
 hear what the graph in force allows. Messages it may not read yet (of the next trial, or a peer's
-ahead of a restarted hub's first report) are held, a few per key, and read when they may be.
+ahead of a restarted hub's first report) are held, a few per key, and read when they may be. While
+it cannot plan, the world may withhold the reports that would tell it nothing
+(:meth:`world.quiet.Quiet.withheld`): its observed hubs' messages of ticks past its next are then
+held, a few per key and tick, until a report comes, and those of that tick and the next are read.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ class HubNode:
         self.global_view = False
         self.round = 1
         self._early: dict[str, list[wire.Wire]] = {}  # key -> messages it may not read yet
+        # tick -> key -> observed hubs' messages of a tick past the next, heard while this hub rests
+        self._ahead: dict[int, dict[str, list[wire.Wire]]] = {}
         self._last: wire.ProposalMsg | None = None  # this hub's latest proposal, sent again on request
 
     def handle(self, key: str, msg: wire.Wire) -> None:
@@ -71,6 +76,13 @@ class HubNode:
             return
         held.append(msg)
 
+    def _hold_ahead(self, key: str, msg: wire.HubStatusMsg | wire.ProposalMsg) -> None:
+        held = self._ahead.setdefault(msg.t, {}).setdefault(key, [])
+        if len(held) >= EARLY_PER_KEY:
+            self.node.reject(key, f"early: more than {EARLY_PER_KEY} messages of one tick held on one key")
+            return
+        held.append(msg)
+
     def _release(self) -> None:
         """Read again what was held (what still may not be read is held again)."""
         early, self._early = self._early, {}
@@ -86,6 +98,7 @@ class HubNode:
         self.global_view = self.hub.policy.global_view
         self.round = 1
         self._last = None
+        self._ahead = {}
         self._release()
 
     def _dispatch(self, key: str, msg: wire.Wire, hub: Hub, trial: int) -> None:
@@ -110,9 +123,19 @@ class HubNode:
                 self.node.publish(keys.sensed(self.hub_id), wire.Sensed.of(trial, report, quiet=msg.quiet))
             if first and self._early:
                 self._release()
+            if self._ahead:
+                ahead, self._ahead = self._ahead, {}
+                for tick in sorted(ahead):
+                    if tick >= hub.t:
+                        for held_key, held in ahead[tick].items():
+                            for m in held:
+                                self._dispatch(held_key, m, hub, trial)
         elif isinstance(msg, (wire.HubStatusMsg, wire.ProposalMsg)):
             if msg.t < hub.t:
                 return  # a past tick's: read by nobody any more
+            if msg.t > hub.t + 1 and not hub.can_plan(hub.t) and msg.t < self.config.horizon:
+                self._hold_ahead(key, msg)  # its reports are withheld while it rests: one may come at msg.t
+                return
             why = self._wrong_period(key, msg) or (
                 hub.on_status(msg.core()) if isinstance(msg, wire.HubStatusMsg) else hub.on_proposal(msg.core()))
             if why is not None:

@@ -22,6 +22,7 @@ from multiprocessing.connection import Connection
 import zenoh
 
 from agents import setup
+from agents.policy import Policy
 from agents.registry import make_policy
 from comms.bus import wire
 from comms.bus.acl import WORLD, hub_role
@@ -102,11 +103,19 @@ def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
     return None
 
 
+def withholds(policy: Policy) -> bool:
+    """Whether the world may withhold reports that tell a hub nothing (:meth:`Quiet.withheld`): not
+    when a hub reads its peers' statuses, which a hub sends on its report, nor when a fleet planner
+    reads every hub's report."""
+    return not (policy.plans_for_peers or policy.global_view)
+
+
 class ZenohTransport:
     """Lockstep over Zenoh, robust to dead, silent and restarted hubs and to a router restart:
 
     - a hub that cannot plan at a tick takes no turn in it: the world and its observers (told by
-      the ``quiet`` field) do not wait for it (:class:`Quiet`);
+      the ``quiet`` field) do not wait for it (:class:`Quiet`), and a report that would tell it
+      nothing is not sent (:meth:`Quiet.withheld`, under a policy that :func:`withholds`);
     - a hub without a liveliness token, or silent past ``round_timeout``, is out of the tick: the
       world and the other hubs (told by the ``absent`` field) stop waiting for it; its idle drones
       wait, its drones in flight still land and deliver (that is the world's physics);
@@ -144,7 +153,7 @@ class ZenohTransport:
         self._since = time.monotonic()  # when the current round began
         self._started = time.monotonic()
         self.absent: set[int] = set()
-        self._quiet = Quiet(self.graph, self.hubs)
+        self._quiet = Quiet(self.graph, self.hubs, withhold=withholds(make_policy(config)))
         self._quiet_now: set[int] = set()  # hubs that cannot plan this tick: not waited for
         self._silent: set[int] = set()
         self._resync: set[int] = set()
@@ -224,11 +233,14 @@ class ZenohTransport:
             if h in self._resync and h not in self.absent:
                 report = self.world.resync(report)
                 self._resync.discard(h)
+                self._quiet.forget(h)
             sent.append(report)
+        withheld = self._quiet.withheld(sent, self.absent)
         self._quiet_now, quiet = self._quiet.tick(sent)
         absent = tuple(sorted(self.absent))
         msgs = [wire.TickReportMsg.of(self.trial, report._replace(absent=absent), previous=self._previous,
-                                      quiet=quiet.get(report.hub, ())) for report in sent]
+                                      quiet=quiet.get(report.hub, ())) for report in sent
+                if report.hub not in withheld]
         self._reports = msgs
         self._send_reports()
 

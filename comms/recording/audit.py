@@ -25,9 +25,10 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 from agents import setup
+from agents.policy import Policy
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import impossible
+from comms.bus.world_node import impossible, withholds
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.comm_schedule import CommSchedule
@@ -100,9 +101,10 @@ class RecordedDecisions:
     round by round; the rounds end by the world's own rule, and must end where the recorded commit
     says. Hubs out of a tick are those the recording names (who was alive is not the model's to say)."""
 
-    def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings, graph: CommSchedule) -> None:
+    def __init__(self, run: RecordedRun, trial: int, world: World, findings: Findings, graph: CommSchedule,
+                 policy: Policy) -> None:
         self._run = run
-        self._quiet = Quiet(graph, list(range(1, world.n_hubs + 1)))
+        self._quiet = Quiet(graph, list(range(1, world.n_hubs + 1)), withhold=withholds(policy))
         self._trial = trial
         self._world = world
         self._findings = findings
@@ -119,11 +121,19 @@ class RecordedDecisions:
             if trial in self._run.results or t == 0:
                 raise Divergence(f"no commit recorded for trial {trial}, tick {t}")
             raise _Ended
-        sent = []
-        for r in reports:
-            found = self._run.ticks.get((trial, t, r.hub))
+        recorded = [self._run.ticks.get((trial, t, r.hub)) for r in reports]
+        # who was out of the tick, as its reports say (or its commit, when all of them were withheld)
+        absent = next((found[1].absent for found in recorded if found is not None), self._commit[1].absent)
+        self._absent = frozenset(absent)
+        withheld = self._quiet.withheld(reports, absent)
+        sent = []  # the world's reports, resyncs as recorded
+        checked = []
+        for r, found in zip(reports, recorded):
             if found is None:
-                raise Divergence(f"no report recorded for hub {r.hub} at trial {trial}, tick {t}")
+                if r.hub not in withheld:
+                    raise Divergence(f"no report recorded for hub {r.hub} at trial {trial}, tick {t}")
+                sent.append(r)
+                continue
             rec_msg, msg = found
             expected = wire.TickReportMsg.of(trial, r._replace(absent=msg.absent), previous=msg.previous,
                                              quiet=msg.quiet)
@@ -135,10 +145,10 @@ class RecordedDecisions:
                 raise Divergence(f"{_where(rec_msg, trial, t)}: recorded {msg.model_dump_json()[:300]} "
                                  f"but the world sends {expected.model_dump_json()[:300]}")
             self._sent[r.hub] |= {k.id for k in r.new_tasks}
-            self._absent = frozenset(msg.absent)
-            sent.append((rec_msg, msg, r))
-        self._quiet_now, quiet = self._quiet.tick([r for _, _, r in sent])
-        for rec_msg, msg, r in sent:
+            sent.append(r)
+            checked.append((rec_msg, msg, r))
+        self._quiet_now, quiet = self._quiet.tick(sent)
+        for rec_msg, msg, r in checked:
             # the hubs named quiet must be ones that cannot plan; a recording made before reports named
             # them names none (naming fewer only makes a hub wait for empty proposals)
             if not set(msg.quiet) <= set(quiet.get(r.hub, ())):
@@ -201,13 +211,13 @@ def audit(rec: Recording) -> AuditReport:
     keys = wire.Keys(info.run)
     run = RecordedRun(rec, config)
     findings = Findings()
-    max_rounds = make_policy(config).max_rounds
+    policy = make_policy(config)
+    max_rounds = policy.max_rounds
     for trial in run.trials:
         world = setup.world(config, trial)
         try:
-            result = run_world(world, RecordedDecisions(run, trial, world, findings, config.comm_schedule()),
-                               config.horizon, max_rounds,
-                               welfare=setup.step_welfare(config, world))
+            decisions = RecordedDecisions(run, trial, world, findings, config.comm_schedule(), policy)
+            result = run_world(world, decisions, config.horizon, max_rounds, welfare=setup.step_welfare(config, world))
             _check_results(run, trial, result, findings)
         except _Ended:
             continue

@@ -289,3 +289,46 @@ def test_the_world_waits_for_no_hub_that_cannot_plan_and_names_it_to_itself_and_
         transport.receive(node.keys.proposal(h), wire.ProposalMsg(trial=0, t=0, round=1, hub=h, choices=(),
                                                                    changed=False, planning_s=0.0))
     assert set(transport.proposals(0, 1)) == speaking and transport.absent == set()  # none counted silent
+
+
+def test_a_resting_hub_process_holds_its_peers_later_proposals_until_its_next_report():
+    """The world withholds the reports of a hub that rests (it could not plan at its last report), so
+    an observed hub's proposal of a later tick may come before the hub's next report (forced here):
+    held, not refused, it is read at that report, whose turn then need not wait for it. One of a tick
+    past the horizon is refused."""
+    from agents import setup
+    from comms.bus import wire
+    from comms.bus.hub_node import HubNode
+    from world.messages import TickReport
+
+    config = load(**CONFIG)  # ring: hub 2 observes 1 and 3
+    schedule = setup_schedule(config)
+    t, peer = next((t, g) for t in range(5, 25) for g in (1, 3)
+                   if schedule.hub_order(t, 1).index(g) < schedule.hub_order(t, 1).index(2))
+    world = setup.world(config, 0)
+    first = world.begin_tick(0)[1]
+    assert first.hub == 2 and first.new_tasks
+    mine = tuple(d for d, h in enumerate(world.hub_of) if h == 2)
+    theirs = next(d for d, h in enumerate(world.hub_of) if h == peer)
+    published = {}
+    for early in (False, True):
+        node = Publishing(wire.Keys("r"))
+        shell = HubNode(node, config, 2)
+        shell.handle(node.keys.start, wire.EpisodeStart(trial=0, horizon=config.horizon))
+        shell.handle(node.keys.tick(2), wire.TickReportMsg.of(0, first._replace(idle=()), quiet=(2,)))
+        proposal = wire.ProposalMsg(trial=0, t=t, round=1, hub=peer, choices=((theirs, first.new_tasks[0].id),),
+                                    changed=True, planning_s=0.0)
+        if early:
+            shell.handle(node.keys.proposal(peer), proposal)
+        shell.handle(node.keys.tick(2), wire.TickReportMsg.of(0, TickReport(t, 2, (), (), mine)))
+        assert shell.hub.can_plan(t) and node.rejected == []
+        published[early] = [m for _, m in node.published if isinstance(m, wire.ProposalMsg)]
+        if not early:
+            shell.handle(node.keys.proposal(peer), proposal)  # in the usual order: after the report
+            assert [m.t for _, m in node.published if isinstance(m, wire.ProposalMsg)] == [t]
+            usual = node.published[-1][1]
+    assert published[False] == [] and [m.choices for m in published[True]] == [usual.choices]
+    shell.handle(node.keys.tick(2), wire.TickReportMsg.of(0, TickReport(t + 1, 2, (), (), ())))
+    late = proposal.model_copy(update={"t": config.horizon + 3})
+    shell.handle(node.keys.proposal(peer), late)
+    assert len(node.rejected) == 1

@@ -146,8 +146,11 @@ def test_mcap_holds_every_kind_with_its_schema_and_the_results(recorded):
 
 def test_a_hub_that_cannot_plan_takes_no_turn_and_its_observers_are_told(recorded):
     """In the recording: no proposal of a hub at a tick whose report names it quiet (it cannot plan),
-    and every report names exactly the quiet hubs among its hub and those it observes."""
+    every report names exactly the quiet hubs among its hub and those it observes, and the reports
+    missing are exactly those the world withholds (a hub resting, told nothing: its report then is
+    its last one's idle drones and nothing else, as far as the rule can tell)."""
     from comms.recording.read import read
+    from world.messages import TickReport
     from world.quiet import Quiet
 
     rec = read(recorded["deployment"].mcap)
@@ -159,10 +162,18 @@ def test_a_hub_that_cannot_plan_takes_no_turn_and_its_observers_are_told(recorde
     proposed = {(m.trial, m.t, m.hub) for _, m in rec.of(wire.ProposalMsg)}
     assert quiet and proposed and not quiet & proposed
     config = recorded["config"]
-    world = Quiet(config.comm_schedule(), list(range(1, config.depots + 1)))
-    for _, of in sorted(reports.items()):
-        _, told = world.tick([of[h].core() for h in sorted(of)])
+    hubs = list(range(1, config.depots + 1))
+    world, idle, trial, missing = None, {}, None, 0
+    for (trial_now, t), of in sorted(reports.items()):
+        if trial_now != trial:
+            world, idle, trial = Quiet(config.comm_schedule(), hubs, withhold=True), {}, trial_now
+        idle.update((h, m.idle) for h, m in of.items())
+        sent = [of[h].core() if h in of else TickReport(t, h, (), (), idle[h]) for h in hubs]
+        assert world.withheld(sent, absent=()) == set(hubs) - set(of)
+        missing += len(hubs) - len(of)
+        _, told = world.tick(sent)
         assert {h: m.quiet for h, m in of.items()} == {h: told.get(h, ()) for h in of}
+    assert missing > 0
 
 
 def test_ctrl_c_stops_every_process(tmp_path):

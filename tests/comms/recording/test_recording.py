@@ -73,14 +73,17 @@ def test_a_recording_is_complete_once_it_holds_the_results_of_every_trial_of_its
 
 
 def _rewrite(src, dst, change):
-    """Copy a recording, passing each message through ``change`` (which may alter its payload)."""
+    """Copy a recording, passing each message through ``change`` (which may alter its payload, or
+    leave the message out with None)."""
     rec = read(src)
     sink = McapSink(dst, {"run": "copy"})
     for name, data in rec.metadata.items():
         if name != "mrta.run":
             sink.metadata(name, data)
     for m in rec.messages:
-        sink.write(m.topic, m.schema, change(m), m.log_time, m.publish_time)
+        data = change(m)
+        if data is not None:
+            sink.write(m.topic, m.schema, data, m.log_time, m.publish_time)
     sink.finish()
 
 
@@ -98,6 +101,30 @@ def test_audit_names_an_altered_outcome(run, tmp_path):
     out = mrta("audit", str(dst))
     assert out.returncode == 1
     assert f"{altered['topic']} at log time {altered['log_time']}" in out.stdout
+
+
+def test_audit_names_a_missing_report_that_the_world_could_not_withhold(run, tmp_path):
+    """The recording lacks reports the world withheld (hubs at rest, told nothing), and the audit
+    passes; without one that brings a package to its hub, it fails and names it."""
+    rec = read(run[0]["mcap"])
+    config = rec.config()
+    reports = [m for _, m in rec.of(wire.TickReportMsg)]
+    assert 0 < len(reports) < config.trials * config.horizon * config.depots
+    gone = next(m for m in reports if m.new_tasks and m.t > 0)
+    topic = wire.Keys(rec.info().run).tick(gone.hub)
+
+    def change(m):
+        if m.topic == topic and m.schema == "TickReportMsg":
+            msg = wire.TickReportMsg.model_validate_json(m.data)
+            if (msg.trial, msg.t) == (gone.trial, gone.t):
+                return None
+        return m.data
+
+    dst = tmp_path / "missing.mcap"
+    _rewrite(run[0]["mcap"], dst, change)
+    out = mrta("audit", str(dst))
+    assert out.returncode == 1
+    assert f"no report recorded for hub {gone.hub} at trial {gone.trial}, tick {gone.t}" in out.stdout
 
 
 def test_replay_delivers_every_message_in_order(run, tmp_path):
