@@ -87,6 +87,11 @@ def _rewrite(src, dst, change):
     sink.finish()
 
 
+def _audit_rewritten(src, dst, change):
+    _rewrite(src, dst, change)
+    return mrta("audit", str(dst))
+
+
 def test_audit_names_an_altered_outcome(run, tmp_path):
     altered = {}
 
@@ -96,9 +101,7 @@ def test_audit_names_an_altered_outcome(run, tmp_path):
             return m.data.replace(b'"delivered"', b'"found-done"', 1)
         return m.data
 
-    dst = tmp_path / "altered.mcap"
-    _rewrite(run[0]["mcap"], dst, change)
-    out = mrta("audit", str(dst))
+    out = _audit_rewritten(run[0]["mcap"], tmp_path / "altered.mcap", change)
     assert out.returncode == 1
     assert f"{altered['topic']} at log time {altered['log_time']}" in out.stdout
 
@@ -120,9 +123,7 @@ def test_audit_names_a_missing_report_that_the_world_could_not_withhold(run, tmp
                 return None
         return m.data
 
-    dst = tmp_path / "missing.mcap"
-    _rewrite(run[0]["mcap"], dst, change)
-    out = mrta("audit", str(dst))
+    out = _audit_rewritten(run[0]["mcap"], tmp_path / "missing.mcap", change)
     assert out.returncode == 1
     assert f"no report recorded for hub {gone.hub} at trial {gone.trial}, tick {gone.t}" in out.stdout
 
