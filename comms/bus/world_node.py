@@ -391,11 +391,17 @@ class MapTopic:
             if self._published < self._handed:
                 self._done.wait_for(lambda: self._ended or self._published >= self._handed, timeout=2.0)
             self._ended = True
-        self._to.close()
+        self._to.close()  # the builder ends once it has read the rest
         if self._thread is not None:
             self._thread.join(2.0)
-        os.waitpid(self._pid, 0)
         self._from.close()
+        deadline = time.monotonic() + 2.0
+        while os.waitpid(self._pid, os.WNOHANG) == (0, 0):
+            if time.monotonic() > deadline:  # stuck: it must not keep the world from ending
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+                break
+            time.sleep(0.01)
 
 
 def _pipe() -> tuple[Connection, Connection]:

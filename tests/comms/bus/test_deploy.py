@@ -227,3 +227,24 @@ def _writing_logs_of(run_dir):
         except OSError:  # gone meanwhile, or not ours to read
             pass
     return pids
+
+
+def test_a_map_builder_that_dies_stops_the_maps_not_the_run(tmp_path):
+    """The world's map builder (a process of the world's) killed during a paced run: the maps stop,
+    the world says so in its log, and the trial ends with the in-process outcomes."""
+    from comms.recording.read import read
+
+    config = load(horizon=60, arrivals_until=40, trials=1)
+    with Deployment(config, logs=tmp_path, realtime=0.02) as d:
+        world = d.processes["world"]
+        children = Path(f"/proc/{world.popen.pid}/task/{world.popen.pid}/children")
+        deadline = time.monotonic() + 30
+        while not (builder := children.read_text().split()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)  # a few ticks' maps first
+        os.kill(int(builder[0]), signal.SIGKILL)
+        results = [m.core() for m in d.results()]
+    assert results[0].outcomes == run_episode(config, 0).outcomes
+    maps = [m for m in read(d.mcap).messages if m.topic.endswith("/viz/map")]
+    assert 0 < len(maps) < config.horizon
+    assert "the map builder ended: no more maps" in Path(world.log).read_text()
