@@ -255,32 +255,68 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
 
 
 def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: int = 1, viz: bool = True) -> dict:
-    """Ticks per second of ``mrta run`` in lockstep (the world's loop, start-up excluded), beside the
-    same episodes in-process."""
+    """One ``mrta run`` in lockstep (router, recorder, world and one process per hub on loopback):
+    ticks per second of the world's loop (start-up excluded), the seconds from its start to its
+    results, and the same episodes in-process beside it."""
     import tempfile
     from pathlib import Path
 
     from comms.bus.deploy import Deployment
 
     config = load_config(policy=policy, depots=depots, drones=drones, trials=trials)
+    load = _load()
+    started = time.perf_counter()
     with tempfile.TemporaryDirectory() as logs, Deployment(config, logs=Path(logs), viz=viz) as d:
         deployed = d.results()
+        run_s = time.perf_counter() - started
     local = [run_episode(config, trial) for trial in range(trials)]
     ticks = config.horizon * trials
     deploy_s = sum(r.wall_time for r in deployed)
     local_s = sum(r.wall_time for r in local)
-    return {"depots": depots, "drones": drones, "policy": policy, "ties": config.ties, "viz": viz, "ticks": ticks,
-            "deploy_ticks_per_s": ticks / deploy_s, "simulate_ticks_per_s": ticks / local_s,
-            "overhead_per_tick_s": (deploy_s - local_s) / ticks,
+    return {"ticks": ticks, "deploy_ticks_per_s": ticks / deploy_s, "simulate_ticks_per_s": ticks / local_s,
+            "overhead_per_tick_s": (deploy_s - local_s) / ticks, "run_s": run_s, "load": load,
             "same_outcomes": all(a.outcomes == m.core().outcomes for a, m in zip(local, deployed))}
 
 
-def deploy_main(policies: list[str] | None = None, as_json: bool = False, configs=CONFIGS) -> int:
-    rows = [measure_deployment(d, n, p, viz=viz) for d, n in configs for p in (policies or ["ibr"])
-            for viz in (True, False)]
+def deploy_main(policies: list[str] | None = None, as_json: bool = False, configs=CONFIGS, repeats: int = 3,
+                progress: Callable[[str], None] | None = None) -> int:
+    """Per configuration, policy and map topics on and off, ``repeats`` interleaved runs (the rows
+    in turn, repeat after repeat); medians [min-max] over them. A first run, not counted, starts the
+    role server and makes this process's imports, which no counted run's start then includes
+    (``mrta run`` starts the server while it imports)."""
+    rows = [(d, n, p, viz) for d, n in configs for p in (policies or ["ibr"]) for viz in (True, False)]
+    runs: list[list[dict]] = [[] for _ in rows]
+    if progress is not None:
+        progress("a first run, not counted")
+    measure_deployment(*rows[0][:3], viz=rows[0][3])
+    for k in range(repeats):
+        for i, (depots, drones, policy, viz) in enumerate(rows):
+            if progress is not None:
+                progress(f"repeat {k + 1}/{repeats}: {depots}/{drones} {policy}, map topics {'on' if viz else 'off'}")
+            runs[i].append(measure_deployment(depots, drones, policy, viz=viz))
+    out = []
+    for (depots, drones, policy, viz), measured in zip(rows, runs):
+        row = {"depots": depots, "drones": drones, "policy": policy, "viz": viz, "ticks": measured[0]["ticks"],
+               "repeats": repeats,
+               "same_outcomes": all(m["same_outcomes"] for m in measured), "runs": measured}
+        for key in ("deploy_ticks_per_s", "simulate_ticks_per_s", "overhead_per_tick_s", "run_s", "load"):
+            row[key] = spread([m[key] for m in measured])
+        out.append(row)
     if as_json:
-        print(json.dumps(rows))
+        print(json.dumps(out))
         return 0
+    print(f"mrta run in lockstep (router, recorder, world and one process per hub on loopback), one trial per run, "
+          f"the role server already running; medians [min-max] over {repeats} interleaved repeat(s)")
+    print(f"{'config':<8}{'policy':<11}{'map topics':<12}{'run ticks/s':>20}{'simulate ticks/s':>22}"
+          f"{'start to results':>22}{'same':>6}{'load':>18}")
+    for r in out:
+        ticks, sim, run_s, load = r["deploy_ticks_per_s"], r["simulate_ticks_per_s"], r["run_s"], r["load"]
+        print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}{'on' if r['viz'] else 'off':<12}"
+              f"{ticks['median']:>8.0f} [{ticks['min']:.0f}-{ticks['max']:.0f}]"
+              f"{sim['median']:>10.0f} [{sim['min']:.0f}-{sim['max']:.0f}]"
+              f"{run_s['median']:>12.2f} s [{run_s['min']:.1f}-{run_s['max']:.1f}]"
+              f"{'yes' if r['same_outcomes'] else 'NO':>6}{load['median']:>8.2f} [{load['min']:.1f}-{load['max']:.1f}]")
+    return 0
     print("mrta run in lockstep (router, recorder, world and one process per hub on loopback)")
     print(f"{'config':<8}{'policy':<11}{'map topics':<12}{'run ticks/s':>12}{'simulate ticks/s':>18}"
           f"{'overhead/tick':>15}{'same':>6}")

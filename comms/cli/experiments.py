@@ -34,9 +34,8 @@ def cmd_graph(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from comms import bench
 
-    policies = [spec(name).name for name in args.policies.split(",")]
-    if args.deploy:
-        return bench.deploy_main(policies=policies, as_json=args.json)
+    names = args.policies or ("ibr" if args.deploy else ",".join(decentralised()))
+    policies = [spec(name).name for name in names.split(",")]
     try:
         configs = [(int(d), int(n)) for d, n in (c.split("/") for c in args.configs.split(","))]
     except ValueError:
@@ -46,6 +45,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.repeats < 1 or args.reference_cmd == "":
         raise ConfigError("--trials and --repeats must be at least 1, --reference-cmd not empty")
     show = (lambda line: print(line, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
+    if args.deploy:
+        return bench.deploy_main(policies=policies, as_json=args.json, configs=configs, repeats=args.repeats,
+                                 progress=show)
     return bench.main(trials=args.trials, policies=policies, as_json=args.json, configs=configs,
                       repeats=args.repeats, reference_cmd=args.reference_cmd, progress=show)
 
@@ -123,10 +125,12 @@ def _bench(sub: argparse._SubParsersAction) -> None:
                    help="a shell command to time in the same repeats (for example the paper's code); {depots}, "
                    "{drones}, {policy} and {trials} are replaced; it must run that many trials; if its last "
                    "line of output is a JSON object with step_mean_s, the step ratio is printed too")
-    b.add_argument("--policies", default=",".join(decentralised()), help="comma-separated (default "
+    b.add_argument("--policies", help="comma-separated (default "
                    f"{','.join(decentralised())}; with --deploy: ibr)")
     b.add_argument("--deploy", action="store_true",
-                   help="instead: ticks per second of 'mrta run' (one trial each) against 'mrta simulate'")
+                   help="instead: 'mrta run' (one trial per run, map topics on and off, --repeats interleaved "
+                   "runs per row): ticks per second of the world's loop against 'mrta simulate', and the "
+                   "seconds from its start to its results")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 

@@ -40,3 +40,19 @@ def test_bad_flags_are_one_line_and_status_2(capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("mrta bench: error:")
+
+
+def test_the_deployment_bench_takes_its_configs_policies_and_repeats(capsys):
+    """``--deploy`` runs what it is asked, interleaved: one row per configuration, policy and map topics
+    on or off, each with its repeats, medians among them, the same outcomes as in-process."""
+    assert main(["bench", "--deploy", "--configs", "5/10", "--repeats", "2", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["depots"], r["drones"], r["policy"], r["viz"]) for r in rows] == [(5, 10, "ibr", True),
+                                                                                 (5, 10, "ibr", False)]
+    for r in rows:
+        assert r["same_outcomes"] and r["repeats"] == len(r["runs"]) == 2 and r["ticks"] == 200
+        for key in ("deploy_ticks_per_s", "run_s", "load"):
+            values = sorted(m[key] for m in r["runs"])
+            assert (r[key]["min"], r[key]["max"]) == (values[0], values[-1])
+            assert r[key]["median"] == (values[0] + values[1]) / 2
+        assert all(m["run_s"] > 200 / m["deploy_ticks_per_s"] for m in r["runs"])  # start-up included
