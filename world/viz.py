@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,15 +44,25 @@ def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
-def map_geojson(t: int, positions: Sequence[tuple[float, float]], hub_of: list[int], states: list[tuple[Task, str]],
-                point: Callable[..., Any] = _point) -> dict:
+def _drone(d: int, lat: float, lon: float, hub: int) -> dict:
+    return _point(lat, lon, COLOURS["drone"], name=f"drone {d}", hub=hub)
+
+
+def _package(k: Task, state: str) -> dict:
+    return _point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
+
+
+def _shown(k: Task, state: str, t: int) -> bool:
+    """Whether a package is on the map at step t: open, or ended in the last ``RECENT`` minutes."""
+    return state == "open" or k.deadline >= t - RECENT
+
+
+def map_geojson(t: int, positions: Sequence[tuple[float, float]], hub_of: list[int],
+                states: list[tuple[Task, str]]) -> dict:
     """Drones, and packages open or ended in the last ``RECENT`` minutes, at step t, from what the
-    map reads of the world then (:meth:`World.drone_positions`, :meth:`World.package_states`); each
-    feature is ``point``'s (:class:`MapText` makes them text)."""
-    features = [point(lat, lon, COLOURS["drone"], name=f"drone {d}", hub=hub_of[d])
-                for d, (lat, lon) in enumerate(positions)]
-    features += [point(k.lat, k.lon, COLOURS[state], name=f"package {k.id}", state=state)
-                 for k, state in states if state == "open" or k.deadline >= t - RECENT]
+    map reads of the world then (:meth:`World.drone_positions`, :meth:`World.package_states`)."""
+    features = [_drone(d, lat, lon, hub_of[d]) for d, (lat, lon) in enumerate(positions)]
+    features += [_package(k, state) for k, state in states if _shown(k, state, t)]
     return {"type": "FeatureCollection", "features": features}
 
 
@@ -62,23 +72,28 @@ class MapText:
     for many ticks): the JSON of a list is its items' JSON joined by ", "."""
 
     def __init__(self) -> None:
-        self._before: dict[tuple, str] = {}
+        self._drones: dict[tuple[int, float, float, int], str] = {}
+        self._packages: dict[tuple[int, str], str] = {}
 
     def __call__(self, t: int, positions: Sequence[tuple[float, float]], hub_of: list[int],
                  states: list[tuple[Task, str]]) -> str:
-        before: dict[tuple, str] = self._before
-        now: dict[tuple, str] = {}
-
-        def point(lat: float, lon: float, colour: str, **props) -> str:
-            key = (lat, lon, colour, *props.items())
-            text = before.get(key)
+        drones, packages = self._drones, self._packages
+        now: dict[tuple[int, float, float, int], str] = {}
+        features = []
+        for d, (lat, lon) in enumerate(positions):
+            key = (d, lat, lon, hub_of[d])
+            text = drones.get(key)
             if text is None:
-                text = json.dumps(_point(lat, lon, colour, **props))
+                text = json.dumps(_drone(*key))
             now[key] = text
-            return text
-
-        features = map_geojson(t, positions, hub_of, states, point)["features"]
-        self._before = now
+            features.append(text)
+        self._drones = now
+        for k, state in states:
+            if _shown(k, state, t):
+                text = packages.get((k.id, state))
+                if text is None:
+                    text = packages[k.id, state] = json.dumps(_package(k, state))
+                features.append(text)
         return '{"type": "FeatureCollection", "features": [' + ", ".join(features) + "]}"
 
 
