@@ -21,7 +21,7 @@ from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import TickReport
 from world.optimum import StepWelfare
-from world.reference import ReferenceCompat
+from world.reference import POLICIES, ReferenceCompat
 from world.scenario import Scenario, city_map, depot_locations, package_box
 from world.streams import EpisodeStreams
 from world.tasks import Task, generate_tasks
@@ -39,18 +39,20 @@ def scenario(config: SimulationConfig) -> Scenario:
 
 
 def absolute_deadline(config: SimulationConfig) -> bool:
-    """Whether the policies' p is F(deadline) (the reference switch, for the policies it concerns)."""
-    return config.reference.for_policy(config.policy).absolute_deadline_p
+    """Whether the policies' p is F(deadline) (the reference switch, for the policies it concerns:
+    :meth:`~world.reference.ReferenceCompat.for_policy`'s answer, without its copy of the switches)."""
+    return config.reference.absolute_deadline_p and config.policy in POLICIES["absolute_deadline_p"]
 
 
 def world(config: SimulationConfig, trial: int) -> World:
     streams = EpisodeStreams.of(config.seed, trial)
+    where = scenario(config)
     tasks = generate_tasks(
         streams.tasks, package_box(config.depots, config.conflict), initial=config.initial_packages,
         p_new=config.p_new, window=config.window, arrivals_until=min(config.arrivals_until, config.horizon),
-        city=scenario(config).city,
+        city=where.city,
     )
-    return World(scenario(config), tasks, config.drones, streams.travel_key, config.spread,
+    return World(where, tasks, config.drones, streams.travel_key, config.spread,
                  config.reference.whole_minute_travel, comm=config.comm_schedule())
 
 
@@ -81,7 +83,8 @@ def hubs(config: SimulationConfig, trial: int, which: Iterable[int] | None = Non
     policy = policy or make_policy(config)
     turns = turns or schedule(config, graph, trial)
     tie, absolute, hub_of = ties(config, trial), absolute_deadline(config), drone_hubs(config.drones, config.depots)
-    return {h: Hub(h, scenario(config), graph, policy, turns, config.planner, tie, absolute, hub_of=hub_of)
+    where, spread = scenario(config), config.planner
+    return {h: Hub(h, where, graph, policy, turns, spread, tie, absolute, hub_of=hub_of)
             for h in (which if which is not None else CommSchedule.of(graph).hubs)}
 
 

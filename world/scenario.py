@@ -114,23 +114,23 @@ class CityMap:
         self.minutes = minutes
         self._lat0 = math.radians(float(points[:, 0].mean()))
         self._degrees = snap_in_degrees
-        self._xy = self._project(points[:, 0], points[:, 1])
+        self._x, self._y = self._project(points[:, 0], points[:, 1])
 
-    def _project(self, lat, lon) -> np.ndarray:
-        """Local equirectangular kilometres: exact enough over a city to find the nearest point (or the
-        raw degrees, under ``snap_in_degrees``)."""
+    def _project(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """Local equirectangular kilometres (x, y): exact enough over a city to find the nearest point
+        (or the raw degrees, under ``snap_in_degrees``)."""
         lat, lon = np.asarray(lat, float), np.asarray(lon, float)
         if self._degrees:
-            return np.column_stack([lat, lon])
+            return lat, lon
         k = math.pi / 180.0 * EARTH_RADIUS_KM
-        return np.column_stack([lat * k, lon * k * math.cos(self._lat0)])
+        return lat * k, lon * k * math.cos(self._lat0)
 
     def snap(self, lat, lon) -> np.ndarray:
         """Index (0-based) of the nearest Halton point of each location: an exhaustive search over the
         100 points (a k-d tree's answer, without SciPy's import in every process that snaps)."""
-        q = self._project(np.atleast_1d(lat), np.atleast_1d(lon))
-        d2 = (q[:, None, 0] - self._xy[None, :, 0]) ** 2 + (q[:, None, 1] - self._xy[None, :, 1]) ** 2
-        return d2.argmin(axis=1).astype(np.intp)
+        x, y = self._project(np.atleast_1d(lat), np.atleast_1d(lon))
+        d2 = (x[:, None] - self._x) ** 2 + (y[:, None] - self._y) ** 2
+        return d2.argmin(axis=1)
 
 
 @functools.cache
@@ -146,6 +146,7 @@ def depot_locations(depots: int) -> np.ndarray:
     return np.column_stack([table["lat"], table["lon"]])
 
 
+@functools.lru_cache(maxsize=32)
 def package_box(depots: int, conflict: Conflict) -> Box:
     """The box packages are drawn from, as the paper's code chooses it."""
     boxes = _tables()[3]

@@ -49,6 +49,5 @@ def generate_tasks(
     lon = rng.uniform(*box.lon, n)
     cell = (city or city_map()).snap(lat, lon) if n else np.zeros(0, int)
     # as Python numbers in one call per column: the same values as element by element, a fraction of the cost
-    columns = zip(reveal.tolist(), start.tolist(), (start + duration).tolist(), lat.tolist(), lon.tolist(),
-                  cell.tolist())
-    return [Task(k, *row) for k, row in enumerate(columns)]
+    return list(map(Task, range(n), reveal.tolist(), start.tolist(), (start + duration).tolist(), lat.tolist(),
+                    lon.tolist(), cell.tolist()))

@@ -35,7 +35,8 @@ def test_snap_is_the_nearest_point_a_kd_tree_finds(modes):
     # the widest package box (conflict "low") and every depot
     lat = np.concatenate([rng.uniform(37.67, 37.84, 50_000), *(depot_locations(n)[:, 0] for n in (5, 6, 10))])
     lon = np.concatenate([rng.uniform(-122.55, -122.35, 50_000), *(depot_locations(n)[:, 1] for n in (5, 6, 10))])
-    _, nearest = cKDTree(cmap._project(cmap.points[:, 0], cmap.points[:, 1])).query(cmap._project(lat, lon))
+    _, nearest = cKDTree(np.column_stack(cmap._project(cmap.points[:, 0], cmap.points[:, 1]))).query(
+        np.column_stack(cmap._project(lat, lon)))
     snapped = np.concatenate([cmap.snap(lat[i:i + 1000], lon[i:i + 1000]) for i in range(0, len(lat), 1000)])
     np.testing.assert_array_equal(snapped, nearest)
     assert len(set(snapped)) == len(cmap.points)
