@@ -20,6 +20,7 @@ when the world dispatched a drone to it, whatever a peer's proposal said.
 from __future__ import annotations
 
 import bisect
+import functools
 import heapq
 import math
 from typing import NamedTuple
@@ -37,6 +38,7 @@ from world.travel import Spread, sample_one
 OUTBOUND, RETURN = 0, 1
 _DRAWN_UP_TO = 1 << 16  # drones x packages whose flights' uniforms a world draws when it is made
 _tuple = tuple.__new__
+DELIVERED, FOUND_DONE, TOO_LATE = ArrivalOutcome.DELIVERED, ArrivalOutcome.FOUND_DONE, ArrivalOutcome.TOO_LATE
 
 
 def drone_hubs(drones: int, hubs: int) -> list[int]:
@@ -46,6 +48,36 @@ def drone_hubs(drones: int, hubs: int) -> list[int]:
     for h in range(1, hubs + 1):
         out += [h] * (base + (1 if h <= extra else 0))
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _legs(n_drones: int) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Each drone's (outbound, return) counter word with package 0, and the same as a read-only
+    (leg, drone, 1) array (every world of a fleet's size has them)."""
+    legs = [(pack(OUTBOUND, 0, d, 0), pack(RETURN, 0, d, 0)) for d in range(n_drones)]
+    words = np.array(legs, dtype=np.uint64).T[:, :, None]
+    words.flags.writeable = False
+    return legs, words
+
+
+def _told(comm: CommSchedule | None, hub: int, t: int) -> frozenset[int]:
+    """The hubs whose dispatches at tick t the hub learns of: itself and those it observed then."""
+    if comm is None:
+        return frozenset((hub,))
+    return comm.observed(hub, comm.period(max(t, 0))) | {hub}
+
+
+@functools.lru_cache(maxsize=64)
+def _told_in(comm: CommSchedule | None, n_hubs: int) -> tuple[tuple[tuple[frozenset[int], ...], tuple[int, ...]], ...]:
+    """Per period: the distinct sets of hub indices whose dispatches a hub learns of (:func:`_told`),
+    and each hub's among them (under the complete graph one set for every hub: its attempts named
+    once); the same for every world of one schedule."""
+    out = []
+    for start in [p.start for p in comm.periods] if comm is not None else [0]:
+        told = [frozenset(g - 1 for g in _told(comm, h, start)) for h in range(1, n_hubs + 1)]
+        distinct = tuple(dict.fromkeys(told))
+        out.append((distinct, tuple(distinct.index(s) for s in told)))
+    return tuple(out)
 
 
 def trip(t: int, out: float, back: float, start: float) -> tuple[float, float, int]:
@@ -83,7 +115,6 @@ class World:
         rows = scenario.travel_rows([(k.lat, k.lon, k.cell) for k in tasks], spread)
         self._mu: list[list[float]] = [row[0] for row in rows]
         self._visible: list[list[bool]] = [row[2] for row in rows]
-        self.visible = np.array(self._visible, dtype=bool).reshape(len(tasks), scenario.n_hubs)
         self._by_reveal: dict[int, list[Task]] = {}
         for k in tasks:
             self._by_reveal.setdefault(k.reveal, []).append(k)
@@ -91,13 +122,12 @@ class World:
         self._idle_from = [0] * n_drones  # step from which each drone is idle at its hub
         if tasks:
             pack(RETURN, 0, n_drones - 1, len(tasks) - 1)  # every flight's counters in range
-        self._legs = [(pack(OUTBOUND, 0, d, 0), pack(RETURN, 0, d, 0)) for d in range(n_drones)]
+        self._legs, leg_words = _legs(n_drones)
         # [leg][drone][package]: the uniform behind each flight leg, drawn at once (a scalar draw is a few
         # dozen big-integer operations, a vectorised one a few numbers), unless there are too many
         self._drawn: list[list[list[float]]] | None = None
         if 0 < n_drones * len(tasks) <= _DRAWN_UP_TO:
-            words = np.array(self._legs, dtype=np.uint64).T[:, :, None] | np.arange(len(tasks), dtype=np.uint64)
-            self._drawn = counter_uniform_words(travel_key, words).tolist()
+            self._drawn = counter_uniform_words(travel_key, leg_words | np.arange(len(tasks), dtype=np.uint64)).tolist()
         self._idle: list[tuple[int, ...]] = []  # per hub, its idle drones, valid for ticks before _idle_until
         self._idle_until = -math.inf  # -inf: not known
         self._away: list[tuple[int, int]] = []  # (idle from, drone) of the drones not in _idle, soonest first
@@ -109,22 +139,22 @@ class World:
         self.t = -1
         n_hubs = scenario.n_hubs
         self._hub_indices = range(n_hubs)
+        self._hub_numbers = range(1, n_hubs + 1)
         self._comm = comm
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
         self._any_fresh = False
-        # per period: the distinct sets of hub indices whose dispatches a hub learns of (:meth:`_told`),
-        # and each hub's among them (under the complete graph one set for every hub: its attempts named once)
-        starts = [p.start for p in comm.periods] if comm is not None else [0]
-        self._told_in: list[tuple[list[frozenset[int]], list[int]]] = []
-        for start in starts:
-            told = [frozenset(g - 1 for g in self._told(h, start)) for h in range(1, n_hubs + 1)]
-            distinct = list(dict.fromkeys(told))
-            self._told_in.append((distinct, [distinct.index(s) for s in told]))
+        self._told_in = _told_in(comm, n_hubs)
 
     @property
     def n_hubs(self) -> int:
         return self.scenario.n_hubs
+
+    @functools.cached_property
+    def visible(self) -> np.ndarray:
+        """(K, H) whether each hub senses each package (made when first read: the in-process trial reads
+        the rows)."""
+        return np.array(self._visible, dtype=bool).reshape(len(self.tasks), self.scenario.n_hubs)
 
     def idle_drones(self, t: int) -> list[int]:
         return [d for d, s in enumerate(self._idle_from) if s <= t]
@@ -138,18 +168,18 @@ class World:
 
     def _resolve_until(self, time: float) -> list[Arrival]:
         arrivals = []
-        while self._events and self._events[0][0] <= time:
-            when, drone, task_id = heapq.heappop(self._events)
-            task = self.tasks[task_id]
-            if task_id in self._completed:
-                outcome = ArrivalOutcome.FOUND_DONE
+        events, completed, tasks = self._events, self._completed, self.tasks
+        while events and events[0][0] <= time:
+            when, drone, task_id = heapq.heappop(events)
+            if task_id in completed:
+                outcome = FOUND_DONE
                 self.wasted_trips += 1
-            elif when > task.deadline:
-                outcome = ArrivalOutcome.TOO_LATE
+            elif when > tasks[task_id].deadline:
+                outcome = TOO_LATE
                 self.too_late_arrivals += 1
             else:
-                outcome = ArrivalOutcome.DELIVERED
-                self._completed[task_id] = (drone, max(when, task.start))
+                outcome = DELIVERED
+                completed[task_id] = (drone, max(when, tasks[task_id].start))
             arrivals.append(_tuple(Arrival, (drone, task_id, when, outcome)))  # the fields in order
         return arrivals
 
@@ -167,8 +197,8 @@ class World:
         hubs = self._hub_indices
         # every tick makes H reports: with tuple.__new__ and the fields in order (t, hub, new_tasks, arrivals,
         # idle, absent, attempted), a third of the cost of the named tuple's own constructor
-        if not (new or arrivals or self._any_fresh):  # most ticks: only the idle drones to tell
-            return [_tuple(TickReport, (t, h + 1, (), (), idle[h], (), ())) for h in hubs]
+        if not (new or arrivals or self._any_fresh):  # few ticks: only the idle drones to tell
+            return [_tuple(TickReport, (t, h, (), (), i, (), ())) for h, i in zip(self._hub_numbers, idle)]
         seen: list[tuple[Task, ...]] = [()] * len(hubs)
         if new:
             per_hub: list[list[Task]] = [[] for _ in hubs]
@@ -193,7 +223,8 @@ class World:
             attempted = [names[i] for i in which]
             self._fresh = [[] for _ in hubs]
             self._any_fresh = False
-        return [_tuple(TickReport, (t, h + 1, seen[h], landed[h], idle[h], (), attempted[h])) for h in hubs]
+        return [_tuple(TickReport, (t, h, s, a, i, (), m))
+                for h, s, a, i, m in zip(self._hub_numbers, seen, landed, idle, attempted)]
 
     def quiet_until(self, t: int) -> float:
         """The first tick after t whose reports may differ from t's in more than their arrivals: a
@@ -245,10 +276,7 @@ class World:
                             if g in self._told(hub, s)))
 
     def _told(self, hub: int, t: int) -> frozenset[int]:
-        """The hubs whose dispatches at tick t the hub learns of: itself and those it observed then."""
-        if self._comm is None:
-            return frozenset((hub,))
-        return self._comm.observed(hub, self._comm.period(max(t, 0))) | {hub}
+        return _told(self._comm, hub, t)
 
     def check_dispatch(self, hub: int, drone: int, task: int, t: int) -> str | None:
         """Why a dispatch is not allowed, or None (the action set A_i(t) = K_it | {idle})."""
@@ -273,6 +301,10 @@ class World:
         mu = self._mu[task][self.hub_of[drone] - 1]
         if not math.isfinite(mu):
             return math.inf, math.inf
+        return self._fly(drone, task, mu)
+
+    def _fly(self, drone: int, task: int, mu: float) -> tuple[float, float]:
+        """:meth:`flight_times` of a drone and package that exist, ``mu`` finite."""
         if self._drawn is not None:
             u_out, u_back = self._drawn[OUTBOUND][drone][task], self._drawn[RETURN][drone][task]
         else:
@@ -295,7 +327,7 @@ class World:
                 refused.append(why)
                 self.rejected += 1
                 continue
-            out, back = self.flight_times(drone, task_id)
+            out, back = self._fly(drone, task_id, self._mu[task_id][hub - 1])  # checked: hub is the drone's
             heapq.heappush(self._events, (t + out, drone, task_id))
             leaves, home, idle_from = trip(t, out, back, self.tasks[task_id].start)
             self.flights[drone] = _tuple(Flight, (task_id, t, t + out, leaves, home))  # the fields in order
@@ -366,15 +398,18 @@ class World:
         """Resolve every arrival up to the horizon and account for every package."""
         self._resolve_until(float(horizon))
         outcomes = []
-        for k in self.tasks:
-            if k.id in self._completed and self._completed[k.id][1] <= horizon:
-                drone, when = self._completed[k.id]
-                outcomes.append(PackageOutcome(task=k.id, delivered=True, drone=drone, time=when))
+        delivered = 0
+        completed = self._completed
+        for k in self.tasks:  # by position (task, delivered, drone, time): a third of the keywords' cost
+            done = completed.get(k.id)
+            if done is not None and done[1] <= horizon:
+                outcomes.append(PackageOutcome(k.id, True, done[0], done[1]))
+                delivered += 1
             else:
-                outcomes.append(PackageOutcome(task=k.id, delivered=False, drone=-1, time=None))
+                outcomes.append(PackageOutcome(k.id, False, -1, None))
         return EpisodeResult(
             packages=len(self.tasks),
-            delivered=sum(o.delivered for o in outcomes),
+            delivered=delivered,
             wasted_trips=self.wasted_trips,
             too_late_arrivals=self.too_late_arrivals,
             dispatches=self.dispatches,
