@@ -57,24 +57,27 @@ def _unit(z: np.ndarray) -> np.ndarray:
     return u if u.ndim else u[()]
 
 
+# Both below wrap around in uint64 arrays (0-d ones too), where numpy never checks an integer overflow
+# (only its scalars do, and none is computed with here): no errstate needed (tests/world/test_streams.py).
+
+
 def counter_uniform_words(key: int, words: np.ndarray) -> np.ndarray:
     """Vectorised ``counter_uniform(key, word)`` over an array of packed words (equal element by element)."""
-    with np.errstate(over="ignore"):
-        z = np.asarray(words, dtype=np.uint64) ^ np.uint64(key & _MASK)
-        scratch = np.empty_like(z)
-        for _ in range(2):
-            _mix_in_place(z, scratch)
+    z = np.array(words, dtype=np.uint64)  # a copy, mixed in place (so a 0-d one stays an array, not a scalar)
+    z ^= np.uint64(key & _MASK)
+    scratch = np.empty_like(z)
+    for _ in range(2):
+        _mix_in_place(z, scratch)
     return _unit(z)
 
 
 def counter_uniform_array(key: int, a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
     """Vectorised ``counter_uniform(key, a, b)`` for integer arrays broadcast together."""
-    with np.errstate(over="ignore"):
-        z = np.full(np.broadcast(a, b).shape, np.uint64(key & _MASK), dtype=np.uint64)
-        scratch = np.empty_like(z)
-        for c in (np.asarray(a).astype(np.uint64), np.asarray(b).astype(np.uint64)):
-            z ^= c
-            _mix_in_place(z, scratch)
+    z = np.full(np.broadcast(a, b).shape, np.uint64(key & _MASK), dtype=np.uint64)
+    scratch = np.empty_like(z)
+    for c in (np.asarray(a).astype(np.uint64), np.asarray(b).astype(np.uint64)):
+        z ^= c
+        _mix_in_place(z, scratch)
     return _unit(z)
 
 
