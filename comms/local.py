@@ -165,13 +165,17 @@ class Episode:
     def policy(self) -> Policy:
         return make_policy(self.config)
 
+    @functools.cached_property
+    def locations(self) -> list[tuple[float, float, int]]:
+        """The packages' locations, as the scenario's travel rows are keyed."""
+        return [(k.lat, k.lon, k.cell) for k in self.world.tasks]
+
     def hubs(self) -> dict[int, Hub]:
         # The hubs of this process share the scenario's travel rows, a pure function of a package's
         # location (the same bits as one by one: tests/agents/test_infoset.py): made for the episode's
         # packages in one call, not in a small call per tick as they are sensed. No hub learns anything
         # earlier by it.
-        setup.scenario(self.config).travel_rows([(k.lat, k.lon, k.cell) for k in self.world.tasks],
-                                                self.config.planner)
+        setup.scenario(self.config).travel_rows(self.locations, self.config.planner)
         return setup.hubs(self.config, self.trial, graph=self.graph, policy=self.policy, turns=self.schedule)
 
     def planner(self) -> CentralPlanner:
@@ -194,6 +198,10 @@ class Episode:
         result = run_world(self.world, transport, self.config.horizon, rounds,
                            welfare=setup.step_welfare(self.config, self.world), comm=self.graph, at_rest=at_rest)
         result.wall_time = time.perf_counter() - started
+        where = setup.scenario(self.config)  # the trial's rows, which no later trial reads (a hub made
+        # anew may read them again: they are made again, the same)
+        for spread in {self.config.spread, self.config.planner}:
+            where.forget_rows(self.locations, spread)
         return result
 
 

@@ -211,6 +211,14 @@ class Scenario:
             rows = self._rows[spread] = {}
         return rows
 
+    def forget_rows(self, locations: list[tuple[float, float, int]], spread: Spread = Spread.STD) -> None:
+        """Drop these locations' rows under ``spread``, those made: rows nobody reads again (an episode's
+        once it is over: no other has its packages' locations) would stay alive in the table, each trial's
+        adding to what every later collection of the garbage collector has to go through."""
+        rows = self.travel_table(spread)
+        for loc in locations:
+            rows.pop(loc, None)
+
     def travel_rows(self, locations: list[tuple[float, float, int]], spread: Spread = Spread.STD
                     ) -> list[tuple[list[float], list[float], list[bool]]]:
         """Per (lat, lon, cell) location: :meth:`mean_travel`'s row (mu from each hub), its

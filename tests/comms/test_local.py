@@ -43,3 +43,21 @@ def test_quiet_ticks_passed_give_the_tick_by_tick_result(case, monkeypatch):
     # the fleet planner plans at every tick; the hubs are at rest at many
     assert bool(passed) == (config.policy != "scoba")
 
+
+
+
+@pytest.mark.parametrize("case", [dict(policy="ibr"), dict(policy="hungarian", reference={"planner_half_width": True})],
+                         ids=_name)
+def test_a_trial_forgets_its_travel_rows_with_the_result_of_rows_kept(case):
+    """An episode's rows leave the scenario's table once it is over (no later trial reads them), those
+    of the world's spread and of the policies'; the trial gives the same result when it finds them made."""
+    from agents import setup
+
+    config = load(**case)
+    where = setup.scenario(config)
+    locations = [(k.lat, k.lon, k.cell) for k in setup.world(config, 4).tasks]  # the world's rows made
+    assert all(loc in where.travel_table(config.spread) for loc in locations)
+    kept = run_episode(config, 4)
+    for spread in (config.spread, config.planner):
+        assert not any(loc in where.travel_table(spread) for loc in locations)
+    assert _as_compared(run_episode(config, 4)) == _as_compared(kept)
