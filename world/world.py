@@ -141,6 +141,7 @@ class World:
         self._hub_indices = range(n_hubs)
         self._hub_numbers = range(1, n_hubs + 1)
         self._comm = comm
+        self._scheduled = comm is not None and comm.scheduled
         self._attempted: list[dict[int, int]] = [{} for _ in range(n_hubs)]  # package -> tick, per dispatching hub
         self._fresh: list[list[int]] = [[] for _ in range(n_hubs)]  # ... at the last tick
         self._any_fresh = False
@@ -217,11 +218,12 @@ class World:
         attempted: list[tuple[int, ...]] = [()] * len(hubs)
         if self._any_fresh:
             fresh = self._fresh
-            told, which = self._told_in[self._comm.period(t - 1) if self._comm is not None else 0]
+            told, which = self._told_in[self._comm.period(t - 1) if self._scheduled and self._comm is not None else 0]
             dispatching = [g for g in hubs if fresh[g]]
             names = [tuple(sorted([k for g in dispatching if g in hubs_told for k in fresh[g]])) for hubs_told in told]
             attempted = [names[i] for i in which]
-            self._fresh = [[] for _ in hubs]
+            for g in dispatching:
+                fresh[g] = []
             self._any_fresh = False
         return [_tuple(TickReport, (t, h, s, a, i, (), m))
                 for h, s, a, i, m in zip(self._hub_numbers, seen, landed, idle, attempted)]
