@@ -180,3 +180,14 @@ def test_the_cli_takes_switches_reports_them_and_refuses_unknown_ones_in_one_lin
     (tmp_path / "bad.toml").write_text("[reference]\nround_inital = true\n")
     assert cli.main(["simulate", "--config", str(tmp_path / "bad.toml")]) == 2
     assert "unknown setting 'reference.round_inital'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("policy", sorted({p for ps in POLICIES.values() for p in ps}))
+def test_the_hubs_read_absolute_deadline_p_as_the_switches_for_their_policy_say(policy):
+    """setup.absolute_deadline reads the switch and the policies it concerns without copying the
+    switches (ReferenceCompat.for_policy): the same answer, switch on or off."""
+    for reference in (ReferenceCompat(), ALL_ON, ReferenceCompat(absolute_deadline_p=True)):
+        config = SimulationConfig(policy=policy, reference=reference)
+        assert setup.absolute_deadline(config) == reference.for_policy(policy).absolute_deadline_p
+    every_switch = SimulationConfig(policy=policy, reference=ALL_ON)
+    assert setup.absolute_deadline(every_switch) == (policy in ("hungarian", "scoba"))

@@ -30,7 +30,8 @@ def test_the_vectorised_hashes_wrap_around_without_a_floating_point_error():
     words = [pack(1, 1, 7, 3), pack(255, 4095, (1 << 20) - 1, (1 << 24) - 1)]
     with np.errstate(all="raise"):
         for key in (0, (1 << 64) - 1):
-            assert counter_uniform_words(key, np.array(words, dtype=np.uint64)).tolist() == [counter_uniform(key, w) for w in words]
+            vectorised = counter_uniform_words(key, np.array(words, dtype=np.uint64)).tolist()
+            assert vectorised == [counter_uniform(key, w) for w in words]
             assert float(counter_uniform_words(key, np.uint64(words[1]))) == counter_uniform(key, words[1])
             assert float(counter_uniform_array(key, 3, 4)) == counter_uniform_pair(key, 3, 4)
             assert counter_uniform_array(key, np.arange(3)[:, None], np.arange(2)[None, :]).shape == (3, 2)
