@@ -60,6 +60,7 @@ class Packages:
         self._h = n_hubs
         self.deadline_list = [r[1] for r in rows]
         self._travel: dict[tuple[int, int], np.ndarray] = {}
+        self._columns: dict[tuple[int, int], np.ndarray] = {}
 
     @lazy
     def index(self) -> dict[int, int]:
@@ -93,18 +94,21 @@ class Packages:
     def in_range(self) -> np.ndarray:
         return self._matrix(4, bool)
 
+    def column(self, field: int, h: int) -> np.ndarray:
+        """(K,) read-only: column h of :attr:`mu` (field 2) or :attr:`inv` (field 3), made alone (a
+        hub reads its own column; the whole matrix costs as many numbers as there are hubs)."""
+        column = self._columns.get((field, h))
+        if column is None:
+            column = self._columns[(field, h)] = read_only(np.array([r[field][h] for r in self.rows], dtype=float))
+        return column
+
     def travel(self, h: int, n: int) -> np.ndarray:
         """(n, K) read-only: n rows of column h of :attr:`mu` (what does not change while the packages
         stay the same is made once for all the turns that read it)."""
         rows = self._travel.get((h, n))
         if rows is None:
-            if n > 1:
-                rows = read_only(np.repeat(self.travel(h, 1), n, axis=0))
-            elif "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
-                rows = read_only(self.mu[None, :, h])
-            else:
-                rows = read_only(np.array([[r[2][h] for r in self.rows]], dtype=float))
-            self._travel[(h, n)] = rows
+            column = self.column(2, h)[None, :]
+            rows = self._travel[(h, n)] = read_only(np.repeat(column, n, axis=0)) if n > 1 else column
         return rows
 
 
@@ -174,7 +178,8 @@ class Columns:
             elif len(self.ids) <= _SCALAR_UP_TO:  # a few numbers: cheaper one by one than by numpy calls
                 column = np.array(self.p_list(h), dtype=float)
             else:
-                column = prepared_cdf(self.deadlines - self.now, self.mu[:, h], self._inv[:, h])
+                packages = self.packages
+                column = prepared_cdf(self.deadlines - self.now, packages.column(2, h), packages.column(3, h))
             self._columns[h] = column
         return column
 
