@@ -243,16 +243,22 @@ class Hub:
 
     def _claims(self, t: int, r: int, cols: Columns) -> tuple[list[float], list[float]] | None:
         """The best p and the joint failure per package of the observed hubs' choices this turn reads
-        (None: no package is chosen)."""
+        (None: no package is chosen), hub by hub in order. The proposals at hand are read, not the
+        observed hubs (in a turn most have nothing to read): those of round r of a hub that comes
+        before this one, and of round r - 1 of the others (:meth:`_read`)."""
         proposals = self._peer_proposals.get(t)
         if not proposals:
             return None
-        index = cols.index
+        _, place = self._schedule.positions(t, r)
+        me = place[self.hub]
+        reads = sorted([(g, choices) for (g, round_), choices in proposals.items()
+                        if round_ == (r if place[g] < me else r - 1)])
+        absent, quiet = self._absent, self._quiet
+        index, p_at = cols.index, cols.p_at
         best: list[float] = []
         fail: list[float] = []
-        for peer, key in self._read(t, r).items():
-            choices = proposals.get(key)
-            if not choices:
+        for g, choices in reads:
+            if (absent or quiet) and (g in absent or g in quiet):
                 continue
             for _, task in choices:
                 c = index.get(task)
@@ -260,7 +266,7 @@ class Hub:
                     continue
                 if not best:
                     best, fail = [0.0] * len(cols.ids), [1.0] * len(cols.ids)
-                p = cols.p_at(c, peer - 1)
+                p = p_at(c, g - 1)
                 if p > best[c]:
                     best[c] = p
                 fail[c] *= 1.0 - p

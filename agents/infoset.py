@@ -125,6 +125,7 @@ class Columns:
         self._columns: dict[int, np.ndarray] = {}
         self._lists: dict[int, list[float]] = {}
         self._weighed: dict[int, list[float]] = {}
+        self._at: dict[tuple[int, int], float] = {}
 
     @lazy
     def index(self) -> dict[int, int]:
@@ -218,11 +219,16 @@ class Columns:
         return table[[place[h] for h in hubs]]
 
     def p_at(self, c: int, h: int) -> float:
-        """Entry (c, h) of :attr:`p`."""
-        if "p" in self.__dict__:
-            return float(self.p[c, h])
-        r = self._rows[c]
-        return prepared_success(r[1] - self.now, r[2][h], r[3][h])
+        """Entry (c, h) of :attr:`p` (remembered: a hub's later rounds read its peers' choices again)."""
+        p = self._at.get((c, h))
+        if p is None:
+            if "p" in self.__dict__:
+                p = float(self.p[c, h])
+            else:
+                r = self._rows[c]
+                p = prepared_success(r[1] - self.now, r[2][h], r[3][h])
+            self._at[(c, h)] = p
+        return p
 
 
 class TaskBook:
