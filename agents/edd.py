@@ -44,7 +44,12 @@ class EDD:
     @staticmethod
     def _scan(view: ViewLists) -> list[int]:
         choices = [IDLE] * len(view.drones)
-        kernels.edd_respond(view.p, view.deadlines, [not f < 1.0 for f in view.claim_fail], choices)
+        m = len(view.tasks)
+        free = [not f < 1.0 for f in view.claim_fail]
+        if view.p[:m] * len(choices) == view.p:  # one row for all (a hub's own drones)
+            kernels.edd_respond_one_row(view.p[:m], view.deadlines, free, choices)
+        else:
+            kernels.edd_respond(view.p, view.deadlines, free, choices)
         return choices
 
     def _with_reference_defects(self, view: HubView) -> np.ndarray:

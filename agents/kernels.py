@@ -12,6 +12,7 @@ Arguments are flat: ``p[i * m + k]`` is drone i's success probability on package
 
 from __future__ import annotations
 
+import operator
 import os
 from collections.abc import Callable
 from typing import Literal
@@ -64,6 +65,40 @@ def edd_respond(p, deadlines, free, x) -> None:
         if best >= 0:
             x[i] = best
             free[best] = False
+
+
+def ibr_respond_one_row(p, claim_best, x) -> None:
+    """:func:`ibr_respond` under welfare ``max`` when every drone has the same row ``p`` (a hub's own
+    drones): a package another of them chooses is worth nothing more to a drone (p - max(best, p) is
+    not positive), and any other k is worth p[k] - claim_best[k], the same for all. So each drone in
+    turn takes the first package of largest positive worth that no other drone chooses: the same
+    choices in a scan of the ranked packages instead of n * (n + m) steps."""
+    m = len(p)
+    worth = list(map(operator.sub, p, claim_best))
+    ranked = sorted([k for k in range(m) if worth[k] > 0.0], key=worth.__getitem__, reverse=True)  # stable
+    chosen = [0] * m
+    for k in x:
+        if k >= 0:
+            chosen[k] += 1
+    for i in range(len(x)):
+        k = x[i]
+        if k >= 0:
+            chosen[k] -= 1
+        best = -1
+        for k in ranked:
+            if not chosen[k]:
+                best = k
+                chosen[k] = 1
+                break
+        x[i] = best
+
+
+def edd_respond_one_row(p, deadlines, free, x) -> None:
+    """:func:`edd_respond` when every drone has the same row ``p``: drone i takes the i-th free,
+    reachable package by deadline (the first of equal ones)."""
+    ranked = sorted([k for k in range(len(free)) if free[k] and p[k] > 0.0], key=deadlines.__getitem__)
+    for i, k in zip(range(len(x)), ranked):
+        x[i] = k
 
 
 class Kernel:

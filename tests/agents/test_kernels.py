@@ -10,7 +10,7 @@ import pytest
 from agents import kernels
 from agents.edd import EDD
 from agents.ibr import IBR, marginal_gains
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, HubView, ViewLists
 from comms.local import run_episode
 from agents.registry import load_config as load
 
@@ -61,6 +61,52 @@ def test_edd_both_ways(monkeypatch):
             assert k == (min(reachable, key=lambda c: view.deadlines[c]) if reachable else IDLE)
             if k != IDLE:
                 free[k] = False
+
+
+def _one_row(rng, n, k):
+    """A hub's own drones: one row of p for all (rounded: many exact ties, with the claims too)."""
+    row = (np.round(rng.random(k), 1) * (rng.random(k) < 0.8)).tolist()
+    claims = (np.round(rng.random(k), 1) * (rng.random(k) < 0.4)).tolist()
+    current = rng.integers(-1, k, n).tolist() if k else [IDLE] * n
+    deadlines = np.round(rng.random(k) * 5).tolist()
+    return row, claims, current, deadlines
+
+
+def test_one_row_kernels_are_the_kernels():
+    """A hub's own drones share one row of p: the short scans give what the kernels give on the rows."""
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        n, k = int(rng.integers(1, 9)), int(rng.integers(0, 12))
+        row, claims, current, deadlines = _one_row(rng, n, k)
+        x, fast = list(current), list(current)
+        kernels.ibr_respond(row * n, claims, [1.0 - c for c in claims], x, True, [0.0] * k)
+        kernels.ibr_respond_one_row(row, claims, fast)
+        assert fast == x
+        free = [c == 0.0 for c in claims]
+        x, fast = [IDLE] * n, [IDLE] * n
+        kernels.edd_respond(row * n, deadlines, list(free), x)
+        kernels.edd_respond_one_row(row, deadlines, free, fast)
+        assert fast == x
+
+
+@pytest.mark.parametrize("policy", [IBR(), EDD()])
+def test_one_row_views_take_the_short_scan(monkeypatch, policy):
+    """The policies' list path on a hub's view (one row of p for all its drones) runs the short scan
+    and answers what the general kernel answers; a view whose rows differ runs the general kernel."""
+    rng = np.random.default_rng(6)
+    row, claims, current, deadlines = _one_row(rng, 6, 8)
+    fail = [1.0 - c for c in claims]
+    view = ViewLists(0, list(range(6)), list(range(8)), deadlines, row * 6, current, claims, fail, [], [])
+    general = list(current) if isinstance(policy, IBR) else [IDLE] * 6
+    if isinstance(policy, IBR):
+        kernels.ibr_respond(view.p, claims, fail, general, True, [0.0] * 8)
+    else:
+        kernels.edd_respond(view.p, deadlines, [not f < 1.0 for f in fail], general)
+    assert policy.respond_lists(view) == general
+    monkeypatch.setattr(kernels, "ibr_respond_one_row" if isinstance(policy, IBR) else "edd_respond_one_row", None)
+    with pytest.raises(TypeError):  # the short scan is the one that ran
+        policy.respond_lists(view)
+    assert len(policy.respond_lists(view._replace(p=row * 5 + [0.5] * 8))) == 6
 
 
 def test_auto_picks_by_size(monkeypatch):
