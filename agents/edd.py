@@ -7,6 +7,7 @@ which checks only the sensing range.)"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,8 +37,14 @@ class EDD:
         compiled(kernels.flat(view.p), kernels.flat(view.deadlines), ~view.claimed, x)
         return x
 
+    @property
+    def list_pairs(self) -> float:
+        """A hub's turns as lists at any size (its drones' one row: a short scan,
+        :func:`kernels.edd_respond_one_row`); none with the reference's defects, which read arrays."""
+        return 0 if self.latest or self.ignores_p else math.inf
+
     def respond_lists(self, view: ViewLists) -> list[int] | None:
-        if self.latest or self.ignores_p or kernels.EDD.pick(len(view.p)) is not None:
+        if self.latest or self.ignores_p:
             return None
         return self._scan(view)
 

@@ -60,6 +60,7 @@ class Hub:
         self._peers = tuple(sorted(self.observed))  # the order in which a turn reads their proposals
         self.policy = policy
         self._respond_lists = getattr(policy, "respond_lists", None)
+        self._list_pairs = getattr(policy, "list_pairs", LIST_PAIRS)
         self._schedule = schedule
         self._book = TaskBook(scenario, spread, ties, absolute_deadline)
         self.t = -1
@@ -340,7 +341,7 @@ class Hub:
         current = self._current(drones, cols) if self._choice else None
         x = None
         weighed = len(drones) + sum([len(idle) for _, idle in pending]) if pending else len(drones)
-        if self._respond_lists is not None and weighed * len(cols.ids) < LIST_PAIRS:
+        if self._respond_lists is not None and weighed * len(cols.ids) < self._list_pairs:
             x = self._respond_lists(self._lists(t, drones, cols, claims, pending, current))
         if x is None:
             x = self.policy.respond(self._view(t, drones, cols, claims, pending, current)).tolist()

@@ -14,12 +14,13 @@ Local welfare (``welfare``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from agents import kernels
-from agents.policy import IDLE, HubView, ViewLists
+from agents.policy import IDLE, LIST_PAIRS, HubView, ViewLists
 
 
 def marginal_gains(view: HubView, x, i: int, welfare: str) -> np.ndarray:
@@ -59,8 +60,14 @@ class IBR:
                  self.welfare == "max", np.empty(m))
         return x
 
+    @property
+    def list_pairs(self) -> float:
+        """A hub's turns as lists at any size under welfare max (its drones' one row: a short scan,
+        :func:`kernels.ibr_respond_one_row`), else below the compiled kernel's size."""
+        return math.inf if self.welfare == "max" else LIST_PAIRS
+
     def respond_lists(self, view: ViewLists) -> list[int] | None:
-        if kernels.IBR.pick(len(view.p)) is not None:
+        if self.welfare != "max" and kernels.IBR.pick(len(view.p)) is not None:
             return None
         return self._scan(view)
 

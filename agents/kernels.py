@@ -96,7 +96,7 @@ def ibr_respond_one_row(p, claim_best, x) -> None:
 def edd_respond_one_row(p, deadlines, free, x) -> None:
     """:func:`edd_respond` when every drone has the same row ``p``: drone i takes the i-th free,
     reachable package by deadline (the first of equal ones)."""
-    ranked = sorted([k for k in range(len(free)) if free[k] and p[k] > 0.0], key=deadlines.__getitem__)
+    ranked = sorted([k for k in range(len(p)) if free[k] and p[k] > 0.0], key=deadlines.__getitem__)
     for i, k in zip(range(len(x)), ranked):
         x[i] = k
 

@@ -27,8 +27,9 @@ every package, the hubs' turns give what one planner deciding for all drones giv
 ``mrta check-policy`` then tests it), ``label`` and ``colour`` (its name and colour in figures), and
 ``respond_lists(view: ViewLists) -> list[int] | None``: the same answer from the same numbers as
 Python lists, or None to be given the :class:`HubView` instead. A hub offers it turns of fewer than
-:data:`LIST_PAIRS` (drone, package) pairs, where making numpy arrays costs more than a small turn's
-arithmetic (the built-in policies have it; a policy from outside the package always gets a HubView).
+``list_pairs`` (drone, package) pairs (the policy's, :data:`LIST_PAIRS` if it has none), where making
+numpy arrays costs more than the turn's arithmetic (the built-in policies have it; a policy from outside
+the package always gets a HubView).
 
 **The rules.** ``respond`` holds no state between calls and draws no random numbers: the order in
 which drones respond is the turn protocol's, so the outcome is a pure function of the seed. It must
@@ -61,7 +62,7 @@ IDLE = -1
 
 LIST_PAIRS = 400
 """Turns of fewer (drone, package) pairs than this, own and pending drones counted, are offered as
-lists to a policy that has ``respond_lists``."""
+lists to a policy that has ``respond_lists`` (and no ``list_pairs`` of its own)."""
 
 
 class HubView(NamedTuple):

@@ -133,7 +133,8 @@ def test_what_the_in_process_transport_leaves_out_changes_no_outcome(monkeypatch
 LIST_CASES = [dict(policy="ibr"), dict(policy="ibr", welfare="at-least-one", graph="ring", ties="random"),
          dict(policy="edd", graph="star", ties="deadline"), dict(policy="hungarian"),
          dict(policy="hungarian", graph="gamma3", ties="random"),
-         dict(policy="hungarian", depots=10, drones=100, horizon=60, ties="deadline")]
+         dict(policy="hungarian", depots=10, drones=100, horizon=60, ties="deadline"),
+         dict(policy="ibr", depots=10, drones=100, horizon=60), dict(policy="edd", depots=10, drones=100, horizon=60)]
 
 
 @pytest.mark.parametrize("case", LIST_CASES, ids=lambda c: "-".join(map(str, c.values())))
@@ -158,12 +159,17 @@ def test_a_small_turn_offers_as_lists_the_numbers_of_its_view(monkeypatch, case)
 
 @pytest.mark.parametrize("case", LIST_CASES, ids=lambda c: "-".join(map(str, c.values())))
 def test_outcomes_are_those_of_views_and_scipy_alone(monkeypatch, case):
-    """The lists, and Hungarian's enumeration of small assignments, change no outcome."""
+    """The lists (at any size for IBR and EDD: one row's short scans), and Hungarian's enumeration of
+    small assignments, change no outcome."""
     from agents import hub, hungarian
+    from agents.edd import EDD
+    from agents.ibr import IBR
 
     config = load(seed=3, **case)
     fast = run_episode(config, 1)
     monkeypatch.setattr(hub, "LIST_PAIRS", 0)
     monkeypatch.setattr(hungarian, "LIST_PAIRS", 0)
+    monkeypatch.setattr(IBR, "list_pairs", 0)
+    monkeypatch.setattr(EDD, "list_pairs", 0)
     slow = run_episode(config, 1)
     assert fast.outcomes == slow.outcomes and fast.dispatches == slow.dispatches and fast.rounds == slow.rounds

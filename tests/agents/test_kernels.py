@@ -76,7 +76,7 @@ def test_one_row_kernels_are_the_kernels():
     """A hub's own drones share one row of p: the short scans give what the kernels give on the rows."""
     rng = np.random.default_rng(5)
     for _ in range(2000):
-        n, k = int(rng.integers(1, 9)), int(rng.integers(0, 12))
+        n, k = int(rng.integers(0, 9)), int(rng.integers(0, 12))
         row, claims, current, deadlines = _one_row(rng, n, k)
         x, fast = list(current), list(current)
         kernels.ibr_respond(row * n, claims, [1.0 - c for c in claims], x, True, [0.0] * k)
@@ -133,16 +133,17 @@ def test_episodes_equal_both_ways(monkeypatch, case):
     assert results[0].outcomes == results[1].outcomes and results[0].rounds == results[1].rounds
 
 
-@pytest.mark.parametrize("policy", ["ibr", "edd"])
-def test_a_warmed_hub_loads_no_kernel_during_its_trial(policy):
+@pytest.mark.parametrize("policy, welfare, loaded", [("ibr", "at-least-one", 1), ("ibr", "max", 0), ("edd", "max", 0)])
+def test_a_warmed_hub_loads_no_kernel_during_its_trial(policy, welfare, loaded):
     """setup.warm makes the compiled kernel a hub process's run needs before the hub is ready: the
     episode's turns (read-only rows, claimed packages, every size) find it (in a fresh interpreter:
-    another test here may have loaded it already)."""
+    another test here may have loaded it already). IBR under welfare max and EDD need none: a hub's
+    turns are one row's short scans at every size."""
     code = f"""
 from agents import kernels, setup
 from agents.registry import load_config
 from comms.local import run_episode
-config = load_config(None, policy={policy!r}, depots=10, drones=100, horizon=40)
+config = load_config(None, policy={policy!r}, welfare={welfare!r}, depots=10, drones=100, horizon=40)
 kernel = kernels.{policy.upper()}
 assert kernel.compiled() is not None and not kernel.compiled().signatures
 setup.warm(config, 1)
@@ -152,4 +153,4 @@ print(len(warmed), len(kernel.compiled().signatures))
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.split() == ["1", "1"]
+    assert done.stdout.split() == [str(loaded), str(loaded)]
