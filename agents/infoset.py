@@ -188,9 +188,9 @@ class Columns:
         """:meth:`p_of` as a list (not to be written into)."""
         row = self._lists.get(h)
         if row is None:
-            if "p" in self.__dict__ or h in self._columns or len(self.ids) > _SCALAR_UP_TO:
+            if "p" in self.__dict__ or h in self._columns:
                 row = self.p_of(h).tolist()
-            else:
+            else:  # one by one at any size: cheaper than the column's arrays made for one turn's list
                 t = self.now
                 row = [prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows]
             self._lists[h] = row
