@@ -53,7 +53,7 @@ class EDD:
         choices = [IDLE] * len(view.drones)
         m = len(view.tasks)
         free = [not f < 1.0 for f in view.claim_fail]
-        if view.p[:m] * len(choices) == view.p:  # one row for all (a hub's own drones)
+        if kernels.ranks(len(choices), m) and view.p[:m] * len(choices) == view.p:  # one row for all
             kernels.edd_respond_one_row(view.p[:m], view.deadlines, free, choices)
         else:
             kernels.edd_respond(view.p, view.deadlines, free, choices)

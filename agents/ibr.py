@@ -74,7 +74,7 @@ class IBR:
     def _scan(self, view: ViewLists) -> list[int]:
         x = list(view.current)
         m = len(view.tasks)
-        if self.welfare == "max" and view.p[:m] * len(x) == view.p:  # one row for all (a hub's own drones)
+        if self.welfare == "max" and kernels.ranks(len(x), m) and view.p[:m] * len(x) == view.p:  # one row for all
             kernels.ibr_respond_one_row(view.p[:m], view.claim_best, x)
         else:
             kernels.ibr_respond(view.p, view.claim_best, view.claim_fail, x, self.welfare == "max", [0.0] * m)

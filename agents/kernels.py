@@ -67,6 +67,12 @@ def edd_respond(p, deadlines, free, x) -> None:
             free[best] = False
 
 
+def ranks(n: int, m: int) -> bool:
+    """Whether n drones sharing one row of m packages are scanned faster by a ranking (the one-row
+    scans below) than by the kernels: from three drones, or from 16 packages (measured)."""
+    return n > 2 or m > 15
+
+
 def ibr_respond_one_row(p, claim_best, x) -> None:
     """:func:`ibr_respond` under welfare ``max`` when every drone has the same row ``p`` (a hub's own
     drones): a package another of them chooses is worth nothing more to a drone (p - max(best, p) is
