@@ -5,7 +5,9 @@ arithmetic: there the kernels run in the interpreter, on lists. For large turns 
 (drone, package) pairs and more) they run compiled by numba when it is installed (the ``fast`` extra),
 on arrays. Both ways execute the same operations in the same order, so they give the same bits
 (tested); which one runs is only a matter of speed. ``MRTA_KERNELS=python`` (or ``numba``) forces one
-way for every size; numba is imported only when a large turn first needs it.
+way for every size; numba is imported only when a large turn first needs it. A hub's own drones share
+one row of p: IBR (welfare max) and EDD then scan a ranking instead (:func:`ranks`), interpreted at
+every size and whatever ``MRTA_KERNELS`` says, with the kernels' answer (tested).
 
 Arguments are flat: ``p[i * m + k]`` is drone i's success probability on package k (m packages).
 """
