@@ -14,12 +14,13 @@ Local welfare (``welfare``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from agents import kernels
-from agents.policy import IDLE, HubView, ViewLists
+from agents.policy import IDLE, LIST_PAIRS, HubView, ViewLists
 
 
 def marginal_gains(view: HubView, x, i: int, welfare: str) -> np.ndarray:
@@ -59,13 +60,22 @@ class IBR:
                  self.welfare == "max", np.empty(m))
         return x
 
+    @property
+    def list_pairs(self) -> float:
+        """A hub's turns as lists at any size under welfare max (its drones' one row: a short scan,
+        :func:`kernels.ibr_respond_one_row`), else below the compiled kernel's size."""
+        return math.inf if self.welfare == "max" else LIST_PAIRS
+
     def respond_lists(self, view: ViewLists) -> list[int] | None:
-        if kernels.IBR.pick(len(view.p)) is not None:
+        if self.welfare != "max" and kernels.IBR.pick(len(view.p)) is not None:
             return None
         return self._scan(view)
 
     def _scan(self, view: ViewLists) -> list[int]:
         x = list(view.current)
-        kernels.ibr_respond(view.p, view.claim_best, view.claim_fail, x, self.welfare == "max",
-                            [0.0] * len(view.tasks))
+        m = len(view.tasks)
+        if self.welfare == "max" and kernels.ranks(len(x), m) and view.p[:m] * len(x) == view.p:  # one row for all
+            kernels.ibr_respond_one_row(view.p[:m], view.claim_best, x)
+        else:
+            kernels.ibr_respond(view.p, view.claim_best, view.claim_fail, x, self.welfare == "max", [0.0] * m)
         return x

@@ -60,6 +60,7 @@ class Packages:
         self._h = n_hubs
         self.deadline_list = [r[1] for r in rows]
         self._travel: dict[tuple[int, int], np.ndarray] = {}
+        self._columns: dict[tuple[int, int], np.ndarray] = {}
 
     @lazy
     def index(self) -> dict[int, int]:
@@ -93,18 +94,21 @@ class Packages:
     def in_range(self) -> np.ndarray:
         return self._matrix(4, bool)
 
+    def column(self, field: int, h: int) -> np.ndarray:
+        """(K,) read-only: column h of :attr:`mu` (field 2) or :attr:`inv` (field 3), made alone (a
+        hub reads its own column; the whole matrix costs as many numbers as there are hubs)."""
+        column = self._columns.get((field, h))
+        if column is None:
+            column = self._columns[(field, h)] = read_only(np.array([r[field][h] for r in self.rows], dtype=float))
+        return column
+
     def travel(self, h: int, n: int) -> np.ndarray:
         """(n, K) read-only: n rows of column h of :attr:`mu` (what does not change while the packages
         stay the same is made once for all the turns that read it)."""
         rows = self._travel.get((h, n))
         if rows is None:
-            if n > 1:
-                rows = read_only(np.repeat(self.travel(h, 1), n, axis=0))
-            elif "mu" in self.__dict__ or len(self.ids) > _SCALAR_UP_TO:
-                rows = read_only(self.mu[None, :, h])
-            else:
-                rows = read_only(np.array([[r[2][h] for r in self.rows]], dtype=float))
-            self._travel[(h, n)] = rows
+            column = self.column(2, h)[None, :]
+            rows = self._travel[(h, n)] = read_only(np.repeat(column, n, axis=0)) if n > 1 else column
         return rows
 
 
@@ -121,6 +125,7 @@ class Columns:
         self._columns: dict[int, np.ndarray] = {}
         self._lists: dict[int, list[float]] = {}
         self._weighed: dict[int, list[float]] = {}
+        self._at: dict[tuple[int, int], float] = {}
 
     @lazy
     def index(self) -> dict[int, int]:
@@ -174,7 +179,8 @@ class Columns:
             elif len(self.ids) <= _SCALAR_UP_TO:  # a few numbers: cheaper one by one than by numpy calls
                 column = np.array(self.p_list(h), dtype=float)
             else:
-                column = prepared_cdf(self.deadlines - self.now, self.mu[:, h], self._inv[:, h])
+                packages = self.packages
+                column = prepared_cdf(self.deadlines - self.now, packages.column(2, h), packages.column(3, h))
             self._columns[h] = column
         return column
 
@@ -182,9 +188,9 @@ class Columns:
         """:meth:`p_of` as a list (not to be written into)."""
         row = self._lists.get(h)
         if row is None:
-            if "p" in self.__dict__ or h in self._columns or len(self.ids) > _SCALAR_UP_TO:
+            if "p" in self.__dict__ or h in self._columns:
                 row = self.p_of(h).tolist()
-            else:
+            else:  # one by one at any size: cheaper than the column's arrays made for one turn's list
                 t = self.now
                 row = [prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows]
             self._lists[h] = row
@@ -213,11 +219,16 @@ class Columns:
         return table[[place[h] for h in hubs]]
 
     def p_at(self, c: int, h: int) -> float:
-        """Entry (c, h) of :attr:`p`."""
-        if "p" in self.__dict__:
-            return float(self.p[c, h])
-        r = self._rows[c]
-        return prepared_success(r[1] - self.now, r[2][h], r[3][h])
+        """Entry (c, h) of :attr:`p` (remembered: a hub's later rounds read its peers' choices again)."""
+        p = self._at.get((c, h))
+        if p is None:
+            if "p" in self.__dict__:
+                p = float(self.p[c, h])
+            else:
+                r = self._rows[c]
+                p = prepared_success(r[1] - self.now, r[2][h], r[3][h])
+            self._at[(c, h)] = p
+        return p
 
 
 class TaskBook:

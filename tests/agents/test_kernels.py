@@ -10,7 +10,7 @@ import pytest
 from agents import kernels
 from agents.edd import EDD
 from agents.ibr import IBR, marginal_gains
-from agents.policy import IDLE, HubView
+from agents.policy import IDLE, HubView, ViewLists
 from comms.local import run_episode
 from agents.registry import load_config as load
 
@@ -63,6 +63,52 @@ def test_edd_both_ways(monkeypatch):
                 free[k] = False
 
 
+def _one_row(rng, n, k):
+    """A hub's own drones: one row of p for all (rounded: many exact ties, with the claims too)."""
+    row = (np.round(rng.random(k), 1) * (rng.random(k) < 0.8)).tolist()
+    claims = (np.round(rng.random(k), 1) * (rng.random(k) < 0.4)).tolist()
+    current = rng.integers(-1, k, n).tolist() if k else [IDLE] * n
+    deadlines = np.round(rng.random(k) * 5).tolist()
+    return row, claims, current, deadlines
+
+
+def test_one_row_kernels_are_the_kernels():
+    """A hub's own drones share one row of p: the short scans give what the kernels give on the rows."""
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        n, k = int(rng.integers(0, 9)), int(rng.integers(0, 12))
+        row, claims, current, deadlines = _one_row(rng, n, k)
+        x, fast = list(current), list(current)
+        kernels.ibr_respond(row * n, claims, [1.0 - c for c in claims], x, True, [0.0] * k)
+        kernels.ibr_respond_one_row(row, claims, fast)
+        assert fast == x
+        free = [c == 0.0 for c in claims]
+        x, fast = [IDLE] * n, [IDLE] * n
+        kernels.edd_respond(row * n, deadlines, list(free), x)
+        kernels.edd_respond_one_row(row, deadlines, free, fast)
+        assert fast == x
+
+
+@pytest.mark.parametrize("policy", [IBR(), EDD()])
+def test_one_row_views_take_the_short_scan(monkeypatch, policy):
+    """The policies' list path on a hub's view (one row of p for all its drones) runs the short scan
+    and answers what the general kernel answers; a view whose rows differ runs the general kernel."""
+    rng = np.random.default_rng(6)
+    row, claims, current, deadlines = _one_row(rng, 6, 8)
+    fail = [1.0 - c for c in claims]
+    view = ViewLists(0, list(range(6)), list(range(8)), deadlines, row * 6, current, claims, fail, [], [])
+    general = list(current) if isinstance(policy, IBR) else [IDLE] * 6
+    if isinstance(policy, IBR):
+        kernels.ibr_respond(view.p, claims, fail, general, True, [0.0] * 8)
+    else:
+        kernels.edd_respond(view.p, deadlines, [not f < 1.0 for f in fail], general)
+    assert policy.respond_lists(view) == general
+    monkeypatch.setattr(kernels, "ibr_respond_one_row" if isinstance(policy, IBR) else "edd_respond_one_row", None)
+    with pytest.raises(TypeError):  # the short scan is the one that ran
+        policy.respond_lists(view)
+    assert len(policy.respond_lists(view._replace(p=row * 5 + [0.5] * 8))) == 6
+
+
 def test_auto_picks_by_size(monkeypatch):
     monkeypatch.setattr(kernels, "MODE", "auto")
     assert kernels.IBR.pick(kernels.COMPILE_FROM - 1) is None
@@ -87,16 +133,17 @@ def test_episodes_equal_both_ways(monkeypatch, case):
     assert results[0].outcomes == results[1].outcomes and results[0].rounds == results[1].rounds
 
 
-@pytest.mark.parametrize("policy", ["ibr", "edd"])
-def test_a_warmed_hub_loads_no_kernel_during_its_trial(policy):
+@pytest.mark.parametrize("policy, welfare, loaded", [("ibr", "at-least-one", 1), ("ibr", "max", 0), ("edd", "max", 0)])
+def test_a_warmed_hub_loads_no_kernel_during_its_trial(policy, welfare, loaded):
     """setup.warm makes the compiled kernel a hub process's run needs before the hub is ready: the
     episode's turns (read-only rows, claimed packages, every size) find it (in a fresh interpreter:
-    another test here may have loaded it already)."""
+    another test here may have loaded it already). IBR under welfare max and EDD need none: a hub's
+    turns are one row's short scans at every size."""
     code = f"""
 from agents import kernels, setup
 from agents.registry import load_config
 from comms.local import run_episode
-config = load_config(None, policy={policy!r}, depots=10, drones=100, horizon=40)
+config = load_config(None, policy={policy!r}, welfare={welfare!r}, depots=10, drones=100, horizon=40)
 kernel = kernels.{policy.upper()}
 assert kernel.compiled() is not None and not kernel.compiled().signatures
 setup.warm(config, 1)
@@ -106,4 +153,4 @@ print(len(warmed), len(kernel.compiled().signatures))
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.split() == ["1", "1"]
+    assert done.stdout.split() == [str(loaded), str(loaded)]
