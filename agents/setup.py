@@ -91,8 +91,9 @@ def hubs(config: SimulationConfig, trial: int, which: Iterable[int] | None = Non
 def warm(config: SimulationConfig, h: int) -> None:
     """A throwaway hub h takes one turn as large as any of its turns can be (every drone of its own
     idle, every package a trial can have in reach): what a policy loads at its first large turn
-    (numba's kernel compiled for exactly the arrays a hub's view hands it, SciPy's solver) is loaded
-    now, before a hub process says it is ready, not in the lockstep's first tick. A turn changes
+    (numba's kernel compiled for exactly the arrays a hub's view hands it, SciPy's solver; nothing
+    for the hubs' ranked scans of IBR's welfare max and EDD) is loaded now, before a hub process says
+    it is ready, not in the lockstep's first tick. A turn changes
     nothing outside its hub (a policy holds no state; what the scenario remembers is a pure function
     of a location). Under a global-view policy the fleet planner plans, not the hub: nothing to do."""
     scratch = hub(config, 0, h)

@@ -64,8 +64,11 @@ class Fails:
 
 def test_the_server_warms_the_runs_policy_from_its_arguments(tmp_path):
     pytest.importorskip("numba")
-    done = _warm_in_a_fresh_process(tmp_path, "--depots", "10", "--drones", "100")  # a large turn: the compiled kernels
+    # a large turn under IBR's welfare at-least-one: the compiled kernels (welfare max takes ranked scans)
+    done = _warm_in_a_fresh_process(tmp_path, "--depots", "10", "--drones", "100", "--welfare", "at-least-one")
     assert (done.returncode, done.stdout.strip(), done.stderr) == (0, "True None", "")
+    done = _warm_in_a_fresh_process(tmp_path, "--depots", "10", "--drones", "100")
+    assert (done.returncode, done.stdout.strip(), done.stderr) == (0, "False None", "")
 
 
 def test_the_server_says_nothing_of_arguments_mrta_run_refuses(tmp_path):
