@@ -315,10 +315,7 @@ class World:
         """Every package dispatched so far from ``hub`` or a hub it observes (what a hub that lost its
         state may know again)."""
         return tuple(sorted(k for g in range(1, self.n_hubs + 1) for k, s in self._attempted[g - 1].items()
-                            if g in self._told(hub, s)))
-
-    def _told(self, hub: int, t: int) -> frozenset[int]:
-        return _told(self._comm, hub, t)
+                            if g in _told(self._comm, hub, s)))
 
     def check_dispatch(self, hub: int, drone: int, task: int, t: int) -> str | None:
         """Why a dispatch is not allowed, or None (the action set A_i(t) = K_it | {idle})."""

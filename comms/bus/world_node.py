@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import json
+import multiprocessing
 import os
 import signal
 import sys
@@ -315,8 +316,8 @@ class MapTopic:
 
     def __init__(self, hub_of: list[int]) -> None:
         self._hub_of = hub_of
-        to_builder, self._to = _pipe()
-        self._from, from_builder = _pipe()
+        to_builder, self._to = multiprocessing.Pipe(duplex=False)
+        self._from, from_builder = multiprocessing.Pipe(duplex=False)
         self._pid = os.fork()
         if self._pid == 0:  # the builder
             code = 1
@@ -402,11 +403,6 @@ class MapTopic:
                 os.waitpid(self._pid, 0)
                 break
             time.sleep(0.01)
-
-
-def _pipe() -> tuple[Connection, Connection]:
-    read, write = os.pipe()
-    return Connection(read, writable=False), Connection(write, readable=False)
 
 
 def _build_maps(changes: Connection, maps: Connection) -> None:
