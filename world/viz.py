@@ -3,16 +3,19 @@ sensing circles, drones where they are, packages coloured by state."""
 
 from __future__ import annotations
 
+import functools
+import heapq
 import json
 import math
 from collections.abc import Sequence
+from json.encoder import encode_basestring_ascii
 from typing import NamedTuple
 
 import numpy as np
 
 from world.scenario import EARTH_RADIUS_KM
 from world.tasks import Task
-from world.world import Flight, World, drone_positions, package_states
+from world.world import Flight, World, drone_position, package_state
 
 RECENT = 15.0
 """Minutes an ended package stays on the map."""
@@ -28,9 +31,13 @@ def circle(lat: float, lon: float, radius_km: float, vertices: int = 48) -> list
     return ring + [ring[0]]
 
 
-def _point(lat: float, lon: float, colour: str, **props) -> dict:
-    return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [round(lon, 5), round(lat, 5)]},
+def _feature(coordinates: list, colour: str, **props) -> dict:
+    return {"type": "Feature", "geometry": {"type": "Point", "coordinates": coordinates},
             "properties": {**props, "style": {"color": colour}}}
+
+
+def _point(lat: float, lon: float, colour: str, **props) -> dict:
+    return _feature([round(lon, 5), round(lat, 5)], colour, **props)
 
 
 def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
@@ -46,6 +53,39 @@ def hubs_geojson(hubs: np.ndarray, radius_km: float) -> dict:
 
 def _drone(d: int, lat: float, lon: float, hub: int) -> dict:
     return _point(lat, lon, COLOURS["drone"], name=f"drone {d}", hub=hub)
+
+
+_LON, _LAT, _NAME = "@@lon@@", "@@lat@@", "@@name@@"
+
+
+@functools.cache
+def _template(colour: str, prop: str, value: object) -> tuple[str, str, str, str]:
+    """The JSON of a point of ``colour`` with a name and ``prop``, cut around its longitude, its
+    latitude and its name."""
+    text = json.dumps(_feature([_LON, _LAT], colour, name=_NAME, **{prop: value}))
+    head, text = text.split(json.dumps(_LON))
+    middle, text = text.split(json.dumps(_LAT))
+    named, tail = text.split(json.dumps(_NAME))
+    return head, middle, named, tail
+
+
+def _parts(template: tuple[str, str, str, str], name: str) -> tuple[str, str, str]:
+    """A named point's JSON around its longitude and its latitude."""
+    head, middle, named, tail = template
+    return head, middle, named + encode_basestring_ascii(name) + tail
+
+
+def _text(parts: tuple[str, str, str], lat: float, lon: float) -> str:
+    """A point's JSON (``json.dumps(_point(lat, lon, ...))``) from its parts, in a third of the time."""
+    return parts[0] + float.__repr__(round(lon, 5)) + parts[1] + float.__repr__(round(lat, 5)) + parts[2]
+
+
+def _drone_parts(d: int, hub: int) -> tuple[str, str, str]:
+    return _parts(_template(COLOURS["drone"], "hub", hub), f"drone {d}")
+
+
+def _package_text(k: Task, state: str) -> str:
+    return _text(_parts(_template(COLOURS[state], "state", state), f"package {k.id}"), k.lat, k.lon)
 
 
 def _package(k: Task, state: str) -> dict:
@@ -64,37 +104,6 @@ def map_geojson(t: int, positions: Sequence[tuple[float, float]], hub_of: list[i
     features = [_drone(d, lat, lon, hub_of[d]) for d, (lat, lon) in enumerate(positions)]
     features += [_package(k, state) for k, state in states if _shown(k, state, t)]
     return {"type": "FeatureCollection", "features": features}
-
-
-class MapText:
-    """``json.dumps(map_geojson(...))`` tick after tick, a feature's text made again only when the
-    feature changed since the tick before (most drones wait at their hub, a package keeps its state
-    for many ticks): the JSON of a list is its items' JSON joined by ", "."""
-
-    def __init__(self) -> None:
-        self._drones: dict[tuple[int, float, float, int], str] = {}
-        self._packages: dict[tuple[int, str], str] = {}
-
-    def __call__(self, t: int, positions: Sequence[tuple[float, float]], hub_of: list[int],
-                 states: list[tuple[Task, str]]) -> str:
-        drones, packages = self._drones, self._packages
-        now: dict[tuple[int, float, float, int], str] = {}
-        features = []
-        for d, (lat, lon) in enumerate(positions):
-            key = (d, lat, lon, hub_of[d])
-            text = drones.get(key)
-            if text is None:
-                text = json.dumps(_drone(*key))
-            now[key] = text
-            features.append(text)
-        self._drones = now
-        for k, state in states:
-            if _shown(k, state, t):
-                text = packages.get((k.id, state))
-                if text is None:
-                    text = packages[k.id, state] = json.dumps(_package(k, state))
-                features.append(text)
-        return '{"type": "FeatureCollection", "features": [' + ", ".join(features) + "]}"
 
 
 class MapChanges(NamedTuple):
@@ -124,20 +133,82 @@ class MapFeed:
 
 
 class MapMirror:
-    """The map's text of one world, step after step, from its packages and hubs and the changes its
-    :class:`MapFeed` gives: the text :class:`MapText` makes from the world itself."""
+    """The map's text of one world step after step, ``json.dumps(map_geojson(...))`` of the world then,
+    from its hubs and packages and the changes its :class:`MapFeed` gives. A step makes again only the
+    features that may have changed: the drones in flight, and the packages due a look (revealed, or
+    delivered, at the step; or at the step where their state or presence on the map may change, which
+    :func:`_next_look` foresees). ``quoted``: the text as the content of a JSON string (each feature
+    quoted once, when it is made), ready to be a message's field."""
 
-    def __init__(self, hubs: list[tuple[float, float]], hub_of: list[int], tasks: list[Task]) -> None:
-        self._hubs = hubs
-        self._hub_of = hub_of
+    def __init__(self, hubs: list[tuple[float, float]], hub_of: list[int], tasks: list[Task],
+                 quoted: bool = False) -> None:
+        self._quote = (lambda text: encode_basestring_ascii(text)[1:-1]) if quoted else (lambda text: text)
+        self._homes = [hubs[h - 1] for h in hub_of]
         self._tasks = tasks
-        self._flights: dict[int, Flight] = {}
+        self._flying: dict[int, Flight] = {}
+        self._at = list(self._homes)
+        # each drone's text around its coordinates, quoted (no coordinate needs quoting)
+        quote = self._quote
+        self._parts = [(quote(a), quote(b), quote(c)) for a, b, c in (_drone_parts(d, h) for d, h in enumerate(hub_of))]
+        self._drones = [_text(parts, lat, lon) for parts, (lat, lon) in zip(self._parts, self._at)]
         self._completed: dict[int, tuple[int, float]] = {}
-        self._text = MapText()
+        self._unrevealed = sorted(range(len(tasks)), key=lambda k: tasks[k].reveal, reverse=True)
+        self._due: list[tuple[int, int]] = []  # heap of (step, package): when to look at it again
+        self._look: dict[int, int] = {}  # package -> the step of its one valid entry in the heap
+        self._shown: dict[int, tuple[str, str]] = {}  # package -> (state, feature's text), in package order
+        self._head = self._quote('{"type": "FeatureCollection", "features": [')
+        self._tail = self._quote("]}")
+
+    def _look_at(self, k: int, t: int) -> None:
+        if self._look.get(k, t + 1) > t:
+            self._look[k] = t
+            heapq.heappush(self._due, (t, k))
 
     def __call__(self, changes: MapChanges) -> str:
         t = changes.t
-        self._flights.update(changes.flights)
-        self._completed.update(changes.deliveries)
-        return self._text(t, drone_positions(self._hubs, self._hub_of, self._tasks, self._flights, float(t)),
-                          self._hub_of, package_states(self._tasks, self._completed, t))
+        time = float(t)
+        tasks, quote = self._tasks, self._quote
+        self._flying.update(changes.flights)
+        for k, delivery in changes.deliveries:
+            self._completed[k] = delivery
+            self._look_at(k, t)
+        unrevealed = self._unrevealed
+        while unrevealed and tasks[unrevealed[-1]].reveal <= t:
+            self._look_at(unrevealed.pop(), t)
+        for d, f in list(self._flying.items()):
+            at = drone_position(self._homes[d], tasks[f.task], f, time)
+            if at != self._at[d]:
+                self._at[d] = at
+                self._drones[d] = _text(self._parts[d], *at)
+            if time >= f.back:
+                del self._flying[d]
+        shown, due, look = self._shown, self._due, self._look
+        added = False
+        while due and due[0][0] <= t:
+            step, k = heapq.heappop(due)
+            if look.get(k) != step:
+                continue  # looked at sooner since
+            del look[k]
+            task, done = tasks[k], self._completed.get(k)
+            state = package_state(task, done, t)
+            if _shown(task, state, t):
+                before = shown.get(k)
+                if before is None or before[0] != state:
+                    added = added or before is None
+                    shown[k] = (state, quote(_package_text(task, state)))
+                self._look_at(k, _next_look(task, done, t))
+            else:
+                shown.pop(k, None)  # until a delivery, if ever
+        if added and list(shown) != sorted(shown):
+            self._shown = dict(sorted(shown.items()))
+        return self._head + ", ".join(self._drones + [text for _, text in self._shown.values()]) + self._tail
+
+
+def _next_look(k: Task, done: tuple[int, float] | None, t: int) -> int:
+    """A step after t no later than the first at which a package on the map at t may change state or
+    leave the map, if no delivery comes (its deadline passes, its delivery's time comes, the minutes it
+    stays after its end are over); the next step if none of them is after t (float rounding)."""
+    steps = [math.floor(k.deadline) + 1, math.floor(k.deadline + RECENT)]
+    if done is not None:
+        steps.append(math.ceil(done[1]))
+    return min([s for s in steps if s > t], default=t + 1)

@@ -101,42 +101,45 @@ class Flight(NamedTuple):
     back: float
 
 
+def drone_position(home: tuple[float, float], k: Task, f: Flight, time: float) -> tuple[float, float]:
+    """(latitude, longitude) at ``time`` of a drone of the hub at ``home`` whose last flight is ``f``
+    (to package ``k``), flying straight lines at constant speed."""
+    if time >= f.back:
+        return home
+    home_lat, home_lon = home
+    if time < f.arrive:
+        share = max((time - f.depart) / (f.arrive - f.depart), 0.0) if f.arrive > f.depart else 1.0
+        return (home_lat + share * (k.lat - home_lat), home_lon + share * (k.lon - home_lon))
+    if time < f.leave:
+        return (k.lat, k.lon)
+    share = (time - f.leave) / (f.back - f.leave) if f.back > f.leave else 1.0
+    return (k.lat + share * (home_lat - k.lat), k.lon + share * (home_lon - k.lon))
+
+
 def drone_positions(hubs: Sequence[tuple[float, float]], hub_of: Sequence[int], tasks: Sequence[Task],
                     flights: Mapping[int, Flight], time: float) -> list[tuple[float, float]]:
-    """(latitude, longitude) of every drone at ``time``, given each drone's last flight, flying straight
-    lines at constant speed: at its hub (1..H in ``hubs``) unless it is on its way."""
+    """(latitude, longitude) of every drone at ``time``, given each drone's last flight: at its hub
+    (1..H in ``hubs``) unless it is on its way (:func:`drone_position`)."""
     pos = [hubs[h - 1] for h in hub_of]
     for drone, f in flights.items():
-        if time >= f.back:
-            continue
-        home_lat, home_lon = pos[drone]
-        k = tasks[f.task]
-        if time < f.arrive:
-            share = max((time - f.depart) / (f.arrive - f.depart), 0.0) if f.arrive > f.depart else 1.0
-            pos[drone] = (home_lat + share * (k.lat - home_lat), home_lon + share * (k.lon - home_lon))
-        elif time < f.leave:
-            pos[drone] = (k.lat, k.lon)
-        else:
-            share = (time - f.leave) / (f.back - f.leave) if f.back > f.leave else 1.0
-            pos[drone] = (k.lat + share * (home_lat - k.lat), k.lon + share * (home_lon - k.lon))
+        pos[drone] = drone_position(pos[drone], tasks[f.task], f, time)
     return pos
 
 
+def package_state(k: Task, done: tuple[int, float] | None, t: int) -> str:
+    """A revealed package's state at t: delivered (``done``: (drone, time) of its delivery, if any),
+    late or open."""
+    if done is not None and done[1] <= t:
+        return "delivered"
+    if k.deadline < t and done is None:
+        return "late"
+    return "open"
+
+
 def package_states(tasks: Sequence[Task], completed: Mapping[int, tuple[int, float]], t: int) -> list[tuple[Task, str]]:
-    """Every package revealed by t with its state at t: open, delivered (``completed``: package ->
-    (drone, time)) or late."""
-    states = []
-    for k in tasks:
-        if k.reveal > t:
-            continue
-        done = completed.get(k.id)
-        if done is not None and done[1] <= t:
-            states.append((k, "delivered"))
-        elif k.deadline < t and done is None:
-            states.append((k, "late"))
-        else:
-            states.append((k, "open"))
-    return states
+    """Every package revealed by t with its state at t (:func:`package_state`; ``completed``: package ->
+    (drone, time))."""
+    return [(k, package_state(k, completed.get(k.id), t)) for k in tasks if k.reveal <= t]
 
 
 class World:

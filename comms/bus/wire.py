@@ -345,6 +345,12 @@ class GeoJSON(Wire):
     SCHEMA: ClassVar[str] = "foxglove.GeoJSON"
     geojson: str
 
+    @staticmethod
+    def payload_quoted(quoted: str) -> bytes:
+        """The message's JSON, from its document already quoted as a JSON string's content (a large
+        map's quoting is most of the cost of ``model_dump_json``)."""
+        return ('{"geojson":"' + quoted + '"}').encode()
+
 
 MODELS: dict[str, type[Wire]] = {
     cls.SCHEMA or cls.__name__: cls

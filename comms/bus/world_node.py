@@ -416,10 +416,10 @@ def _build_maps(changes: Connection, maps: Connection) -> None:
             return
         if isinstance(item, MapChanges):
             assert mirror is not None
-            maps.send_bytes(wire.GeoJSON(geojson=mirror(item)).model_dump_json().encode())
+            maps.send_bytes(wire.GeoJSON.payload_quoted(mirror(item)))
         else:
             _, hubs, hub_of, tasks = item
-            mirror = MapMirror(hubs, hub_of, tasks)
+            mirror = MapMirror(hubs, hub_of, tasks, quoted=True)
 
 
 def wait_for_roles(node: Node, needed: set[str], timeout: float, stop) -> None:
