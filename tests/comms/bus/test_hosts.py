@@ -42,10 +42,11 @@ except zenoh.ZError as e:
     print("refused", e, flush=True)
     sys.exit(3)
 heard = set()
-session.declare_subscriber("**", lambda s: heard.add(str(s.key_expr)))
+subscriber = session.declare_subscriber("**", lambda s: heard.add(str(s.key_expr)))
 print("ready", flush=True)
 stop.wait(seconds)
 print(json.dumps(sorted(heard)), flush=True)
+subscriber.undeclare()  # closing a session that still has a callback subscriber can hang (as Node.close)
 session.close()
 """
 
