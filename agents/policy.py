@@ -135,6 +135,13 @@ class Policy(Protocol):
         ...
 
 
+def withholds(policy: Policy) -> bool:
+    """Whether the world may withhold a report that tells a resting hub nothing
+    (:meth:`world.quiet.Quiet.withheld`): not when a hub reads its peers' statuses, which a hub sends
+    on its report, nor when a fleet planner reads every hub's report."""
+    return not (policy.plans_for_peers or policy.global_view)
+
+
 class PolicyError(ValueError):
     """A policy that cannot run or misbehaved while running; its message is one line naming it."""
 

@@ -101,6 +101,15 @@ class Flight(NamedTuple):
     back: float
 
 
+def impossible_proposal(hub: int, choices, hub_of: Sequence[int]) -> str | None:
+    """Why the world never takes a proposal of ``hub`` with these (drone, package) ``choices`` (None: it
+    may): drones not the hub's (``hub_of``: each drone's hub), or one twice."""
+    drones = [d for d, _ in choices]
+    if len(set(drones)) != len(drones) or any(not 0 <= d < len(hub_of) or hub_of[d] != hub for d in drones):
+        return f"proposal of hub {hub} moves drones that are not its own, or one twice"
+    return None
+
+
 def drone_position(home: tuple[float, float], k: Task, f: Flight, time: float) -> tuple[float, float]:
     """(latitude, longitude) at ``time`` of a drone of the hub at ``home`` whose last flight is ``f``
     (to package ``k``), flying straight lines at constant speed."""

@@ -70,16 +70,15 @@ class HubNode:
         if self.trial is not None and trial > self.trial + 1:
             self.node.reject(key, f"early: trial {trial} during trial {self.trial}")
             return
-        held = self._early.setdefault(key, [])
-        if len(held) >= EARLY_PER_KEY:
-            self.node.reject(key, f"early: more than {EARLY_PER_KEY} messages held on one key")
-            return
-        held.append(msg)
+        self._keep(self._early, key, msg, "messages")
 
     def _hold_ahead(self, key: str, msg: wire.HubStatusMsg | wire.ProposalMsg) -> None:
-        held = self._ahead.setdefault(msg.t, {}).setdefault(key, [])
+        self._keep(self._ahead.setdefault(msg.t, {}), key, msg, "messages of one tick")
+
+    def _keep(self, store: dict[str, list[wire.Wire]], key: str, msg: wire.Wire, what: str) -> None:
+        held = store.setdefault(key, [])
         if len(held) >= EARLY_PER_KEY:
-            self.node.reject(key, f"early: more than {EARLY_PER_KEY} messages of one tick held on one key")
+            self.node.reject(key, f"early: more than {EARLY_PER_KEY} {what} held on one key")
             return
         held.append(msg)
 

@@ -23,7 +23,7 @@ from multiprocessing.connection import Connection
 import zenoh
 
 from agents import setup
-from agents.policy import Policy
+from agents.policy import withholds
 from agents.registry import make_policy
 from comms.bus import wire
 from comms.bus.acl import WORLD, hub_role
@@ -33,7 +33,7 @@ from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.quiet import Quiet
 from world.viz import MapChanges, MapFeed, MapMirror, hubs_geojson
-from world.world import drone_hubs
+from world.world import drone_hubs, impossible_proposal
 
 
 class Stopped(Exception):
@@ -96,21 +96,6 @@ class Liveness:
             return back
 
 
-def impossible(msg: wire.ProposalMsg, hub_of: list[int]) -> str | None:
-    """Why the world never takes this proposal (None: it may): drones not its hub's, or one twice."""
-    drones = [d for d, _ in msg.choices]
-    if len(set(drones)) != len(drones) or any(not 0 <= d < len(hub_of) or hub_of[d] != msg.hub for d in drones):
-        return f"proposal of hub {msg.hub} moves drones that are not its own, or one twice"
-    return None
-
-
-def withholds(policy: Policy) -> bool:
-    """Whether the world may withhold reports that tell a hub nothing (:meth:`Quiet.withheld`): not
-    when a hub reads its peers' statuses, which a hub sends on its report, nor when a fleet planner
-    reads every hub's report."""
-    return not (policy.plans_for_peers or policy.global_view)
-
-
 class ZenohTransport:
     """Lockstep over Zenoh, robust to dead, silent and restarted hubs and to a router restart:
 
@@ -133,7 +118,10 @@ class ZenohTransport:
     """
 
     def __init__(self, node: Node, liveness: Liveness, config: SimulationConfig, trial: int, world, *,
-                 round_timeout: float, stop, realtime: float | None = None, retransmit: float = 0.5) -> None:
+                 withhold: bool, round_timeout: float, stop, realtime: float | None = None,
+                 retransmit: float = 0.5) -> None:
+        """``withhold``: whether reports that tell a resting hub nothing are withheld (the policy's
+        :func:`agents.policy.withholds`)."""
         self.node = node
         self.liveness = liveness
         self.hubs = list(range(1, config.depots + 1))
@@ -154,7 +142,7 @@ class ZenohTransport:
         self._since = time.monotonic()  # when the current round began
         self._started = time.monotonic()
         self.absent: set[int] = set()
-        self._quiet = Quiet(self.graph, self.hubs, withhold=withholds(make_policy(config)))
+        self._quiet = Quiet(self.graph, self.hubs, withhold=withhold)
         self._quiet_now: set[int] = set()  # hubs that cannot plan this tick: not waited for
         self._silent: set[int] = set()
         self._resync: set[int] = set()
@@ -174,7 +162,7 @@ class ZenohTransport:
         if msg.trial != self.trial or msg.hub not in self.hubs:
             self.node.reject(key, f"proposal of hub {msg.hub}, trial {msg.trial}: not a hub of this trial")
             return
-        why = impossible(msg, self.hub_of)
+        why = impossible_proposal(msg.hub, msg.choices, self.hub_of)
         if why is not None:
             self.node.reject(key, why)
             return
@@ -442,7 +430,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
     try:
         node = Node(conf, wire.Keys(run), WORLD, spare=spare, stop=stop)
         # what the first trial needs, made while the other roles start
-        max_rounds = make_policy(config).max_rounds
+        policy = make_policy(config)
         scenario = setup.scenario(config)
         first = setup.world(config, 0)
         wait_for_roles(node, {hub_role(h) for h in hubs} | set(wait_for), start_timeout, stop)
@@ -465,8 +453,8 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
             maps.start(node)
         for trial in range(config.trials):
             world = first if trial == 0 else setup.world(config, trial)
-            transport = ZenohTransport(node, liveness, config, trial, world, round_timeout=round_timeout,
-                                       stop=stop, realtime=realtime)
+            transport = ZenohTransport(node, liveness, config, trial, world, withhold=withholds(policy),
+                                       round_timeout=round_timeout, stop=stop, realtime=realtime)
             node.publish(node.keys.start, wire.EpisodeStart(trial=trial, horizon=config.horizon))
             if maps is not None:
                 maps.begin(world)
@@ -477,7 +465,7 @@ def main(conf: dict | zenoh.Config, run: str, config: SimulationConfig, stop, *,
                 print(f"tick {trial} {t}", flush=True)
 
             started = time.perf_counter()
-            result = run_world(world, transport, config.horizon, max_rounds, on_tick=on_tick,
+            result = run_world(world, transport, config.horizon, policy.max_rounds, on_tick=on_tick,
                                welfare=setup.step_welfare(config, world), comm=config.comm_schedule())
             result.wall_time = time.perf_counter() - started
             if transport.clamped:

@@ -25,10 +25,9 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 from agents import setup
-from agents.policy import Policy
+from agents.policy import Policy, withholds
 from agents.registry import make_policy, spec
 from comms.bus import acl, wire
-from comms.bus.world_node import impossible, withholds
 from comms.recording.read import Recorded, Recording
 from world.clock import run_world
 from world.comm_schedule import CommSchedule
@@ -36,7 +35,7 @@ from world.config import SimulationConfig
 from world.messages import Commit, Proposal, TickReport
 from world.quiet import Quiet
 from world.results import EpisodeResult
-from world.world import World, drone_hubs
+from world.world import World, drone_hubs, impossible_proposal
 
 
 @dataclass
@@ -89,7 +88,7 @@ class RecordedRun:
         hub_of = drone_hubs(config.drones, config.depots)
         self.proposals: dict[tuple[int, int, int, int], wire.ProposalMsg] = {}
         for _, m in rec.of(wire.ProposalMsg):  # the first the world could take, as the world does
-            if impossible(m, hub_of) is None:
+            if impossible_proposal(m.hub, m.choices, hub_of) is None:
                 self.proposals.setdefault((m.trial, m.t, m.hub, m.round), m)
         self.results = {m.trial: (r, m) for r, m in rec.of(wire.ResultsMsg)}
         self.trials = sorted({m.trial for _, m in rec.of(wire.EpisodeStart)})

@@ -97,8 +97,8 @@ def test_the_world_bounds_a_planning_time_by_what_it_measured_and_results_stay_v
     world = setup.world(config, 0)
     keys = wire.Keys("r")
     node = FakeNode(keys)
-    transport = ZenohTransport(node, liveness=None, config=config, trial=0, world=world, round_timeout=3.0,
-                               stop=threading.Event())
+    transport = ZenohTransport(node, liveness=None, config=config, trial=0, world=world, withhold=True,
+                               round_timeout=3.0, stop=threading.Event())
     transport._begin(0, 1)
     for h in (1, 2):
         transport.receive(keys.proposal(h), wire.ProposalMsg(trial=0, t=0, round=1, hub=h, choices=(),
@@ -281,7 +281,7 @@ def test_the_world_waits_for_no_hub_that_cannot_plan_and_names_it_to_itself_and_
     config, reports, quiet, told = _quiet_tick("ibr")
     node = Publishing(wire.Keys("r"))
     transport = ZenohTransport(node, liveness=Alive(), config=config, trial=0, world=setup.world(config, 0),
-                               round_timeout=0.5, stop=threading.Event())
+                               withhold=True, round_timeout=0.5, stop=threading.Event())
     transport.send_reports(reports)
     assert {m.hub: m.quiet for _, m in node.published} == {h: told.get(h, ()) for h in range(1, 6)}
     speaking = set(range(1, 6)) - quiet
