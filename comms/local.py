@@ -220,8 +220,23 @@ def run_centralized_episode(config: SimulationConfig, trial: int = 0) -> Episode
     return episode.run(FleetInProcess(episode.graph, episode.hubs(), episode.schedule, episode.planner()))
 
 
+_WARMED: set[str] = set()  # the configurations whose policy this process has warmed
+
+
+def run_timed(config: SimulationConfig, trial: int) -> EpisodeResult:
+    """:func:`run_episode` as the commands run their trials: before a process's first trial of a
+    configuration its policy is warmed (:func:`agents.setup.warm`), as a hub process is before it
+    says it is ready, so that what a first large turn loads (SciPy's solver, a compiled kernel: most
+    of a second) is not the planning time of a step of that trial."""
+    key = config.model_dump_json()
+    if key not in _WARMED:
+        setup.warm(config, 1)
+        _WARMED.add(key)
+    return run_episode(config, trial)
+
+
 def _run_one(args: tuple[SimulationConfig, int]) -> EpisodeResult:
-    return run_episode(*args)
+    return run_timed(*args)
 
 
 def run_trials(config: SimulationConfig, *, workers: int | None = None, executor: Executor | None = None,

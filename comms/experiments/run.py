@@ -27,7 +27,7 @@ from typing import Any
 from comms.cluster import Executor, LocalPool
 from comms.experiments import rows
 from comms.experiments.sweep import Sweep, SweepError, cells, description_key, world_settings
-from comms.local import run_episode
+from comms.local import run_timed
 from world.config import SimulationConfig
 
 META_SUFFIX = ".sweep.json"
@@ -103,7 +103,7 @@ def optima(cache: Cache, config: SimulationConfig, time_limit_s: float) -> Batch
 def _job(job: tuple[SimulationConfig, int, float | None]) -> dict[str, Any]:
     config, trial, time_limit_s = job
     if time_limit_s is None:
-        return rows.trial_record(run_episode(config, trial), socket.gethostname())
+        return rows.trial_record(run_timed(config, trial), socket.gethostname())
     from agents import setup
     from world.clairvoyant import solve
 

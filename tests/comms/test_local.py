@@ -61,3 +61,50 @@ def test_a_trial_forgets_its_travel_rows_with_the_result_of_rows_kept(case):
     for spread in (config.spread, config.planner):
         assert not any(loc in where.travel_table(spread) for loc in locations)
     assert _as_compared(run_episode(config, 4)) == _as_compared(kept)
+
+
+WARM_PROBE = """
+import json, sys
+from agents import setup
+from agents.hub import Hub
+from agents.registry import load_config
+from comms import local
+
+fresh = "scipy.optimize" not in sys.modules
+warms, loaded = [], []  # loaded: at each turn of a trial, whether SciPy's solver was loaded before it
+real_warm, real_turn = setup.warm, Hub.take_turn
+
+
+def warm(config, h):
+    warms.append(h)
+    real_warm(config, h)
+    warms.append(None)  # done
+
+
+def turn(self, t, r):
+    if not warms or warms[-1] is None:
+        loaded.append("scipy.optimize" in sys.modules)
+    return real_turn(self, t, r)
+
+
+setup.warm, Hub.take_turn = warm, turn
+config = load_config(policy="hungarian", horizon=60)
+local.run_timed(config, 0)
+local.run_timed(config, 1)
+local.run_timed(load_config(policy="hungarian", horizon=60, drones=20), 0)
+print(json.dumps({"fresh": fresh, "warms": len([h for h in warms if h is not None]), "loaded": loaded}))
+"""
+
+
+def test_a_process_warms_a_policy_before_its_first_timed_trial():
+    """What a first large turn loads (here SciPy's solver, most of a second) is loaded before the
+    first trial of a configuration in a process, so that no step's planning time holds it: once per
+    configuration (a fresh interpreter, as a worker of a sweep is)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", WARM_PROBE], capture_output=True, text=True, timeout=120, check=True)
+    probe = json.loads(out.stdout.strip().splitlines()[-1])
+    assert probe["fresh"] and len(probe["loaded"]) > 10 and all(probe["loaded"])
+    assert probe["warms"] == 2  # two configurations, three trials
