@@ -72,11 +72,10 @@ def time_project(config: SimulationConfig) -> dict:
     results = run_trials(config, workers=1)
     wall = time.perf_counter() - started
     steps = [s for r in results for s in r.step_times]
-    planned = [s for s in steps if s > 0.0]
+    busy = [s for s in steps if s > 0.0]  # steps at which some hub took a turn
     return {"wall_per_trial_s": wall / config.trials, "step_mean_s": float(np.mean(steps)),
             "step_median_s": float(np.median(steps)),
-            "planning_step_median_s": float(np.median(planned)) if planned else 0.0,
-            "planning_steps": len(planned) / len(steps),
+            "busy_step_median_s": float(np.median(busy)) if busy else 0.0, "busy_steps": len(busy) / len(steps),
             "frac_late": float(np.mean([r.frac_late for r in results])), "steps": steps}
 
 
@@ -147,8 +146,8 @@ def measure(depots: int, drones: int, policy: str, trials: int, repeats: int = 5
         "repeats": repeats, "load": spread(loads),
         "step_mean_s": spread([r["step_mean_s"] for r in project]),
         "step_median_s": spread([r["step_median_s"] for r in project]),
-        "planning_step_median_s": spread([r["planning_step_median_s"] for r in project]),
-        "planning_steps": project[0]["planning_steps"],
+        "busy_step_median_s": spread([r["busy_step_median_s"] for r in project]),
+        "busy_steps": project[0]["busy_steps"],
         "step_mean_min_s": project[0]["step_mean_min_s"],
         "wall_per_trial_s": spread([r["wall_per_trial_s"] for r in project]),
         "frac_late": project[0]["frac_late"],
@@ -204,8 +203,8 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
         base = ibr.get((r["depots"], r["drones"]))
         if spec(r["policy"]).global_view and base is not None:
             r["step_mean_over_ibr"] = r["step_mean_s"]["median"] / base["step_mean_s"]["median"]
-            r["step_median_over_ibr"] = (r["planning_step_median_s"]["median"]
-                                         / base["planning_step_median_s"]["median"])
+            r["step_median_over_ibr"] = (r["busy_step_median_s"]["median"]
+                                         / base["busy_step_median_s"]["median"])
         r["recorded"] = None
         if (key := (r["depots"], r["drones"], r["policy"])) in RECORDED:
             step, wall, late, ratio = RECORDED[key]
@@ -217,14 +216,14 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
     print(f"mrta bench: {repeats} interleaved repeats of {trials} trials per row, one process ({machine()})")
     print("medians over the repeats [min-max]; ratios = the other side's time / the project's, repeat by repeat")
     print("step min-mean: the mean over steps of each step's minimum over the repeats (the same work each repeat)")
-    print("a step at which no hub can plan counts 0 in the means (the reference protocol); planning median: the "
-          "median over the steps at which one did (their share in brackets)")
-    print(f"{'config':<8}{'policy':<11}{'step mean':>26}{'step min-mean':>15}{'planning median':>34}"
+    print("a step at which no hub can plan counts 0 in the means (the reference protocol); busy median: the "
+          "median over the steps at which some hub took a turn (their share in brackets)")
+    print(f"{'config':<8}{'policy':<11}{'step mean':>26}{'step min-mean':>15}{'busy median':>34}"
           f"{'wall per trial':>28}{'load':>18}")
     for r in rows:
-        planning = f"{_s(r['planning_step_median_s'])} ({r['planning_steps']:.0%})"
+        busy = f"{_s(r['busy_step_median_s'])} ({r['busy_steps']:.0%})"
         print(f"{str(r['depots']) + '/' + str(r['drones']):<8}{r['policy']:<11}"
-              f"{_s(r['step_mean_s']):>26}{_t(r['step_mean_min_s']):>15}{planning:>34}"
+              f"{_s(r['step_mean_s']):>26}{_t(r['step_mean_min_s']):>15}{busy:>34}"
               f"{_s(r['wall_per_trial_s'], 1e-3, 'ms'):>28}"
               f"{r['load']['median']:>8.2f} [{r['load']['min']:.1f}-{r['load']['max']:.1f}]")
     for name, label in (("plain", "the plain loop of the same model (comms/plain.py; centralised IBR over dicts)"),
@@ -244,7 +243,7 @@ def main(trials: int = 20, policies: list[str] | None = None, as_json: bool = Fa
                   f"ratio {_x(o['wall_ratio'])}; {steps}")
     scoba = [r for r in rows if "step_mean_over_ibr" in r]
     if scoba:
-        print("global-view policy / IBR time per planning step (median: of the steps with planning), same run "
+        print("global-view policy / IBR time per planning step (median: of the busy steps), same run "
               "(the paper: about two orders of magnitude)")
         for r in scoba:
             shown = ", ".join(f"{k} {v}" for k, v in r.get("params", {}).items())

@@ -37,6 +37,9 @@ def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
         "step_time_mean_s": float(steps.mean()) if steps.size else None,
         "step_time_median_s": float(np.median(steps)) if steps.size else None,
         "step_time_p95_s": float(np.percentile(steps, 95)) if steps.size else None,
+        # a step at which no hub can plan takes no turn and counts 0 (most steps): the median of the others
+        "step_time_busy_median_s": float(np.median(busy)) if (busy := steps[steps > 0.0]).size else None,
+        "busy_step_share": float(busy.size / steps.size) if steps.size else None,
         "rounds_mean": float(rounds.mean()) if rounds.size else None,
         "rounds_max": int(rounds.max()) if rounds.size else None,
         "rejected_dispatches": int(sum(r.rejected for r in results)),

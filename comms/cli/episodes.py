@@ -44,7 +44,10 @@ def results_table(out: dict[str, Any]) -> None:
         ("packages per trial", f"{out['tasks_mean']:.1f} (delivered {out['delivered_mean']:.1f}, "
                                f"wasted trips {out['wasted_trips_mean']:.2f})"),
         ("time per planning step", f"mean {us(out['step_time_mean_s'])}, median {us(out['step_time_median_s'])}, "
-                                   f"p95 {us(out['step_time_p95_s'])}"),
+                                   f"p95 {us(out['step_time_p95_s'])}"
+                                   + ("" if out.get("busy_step_share") is None else
+                                      f"; median of the {out['busy_step_share']:.0%} at which some hub took a turn "
+                                      f"{us(out['step_time_busy_median_s'])}")),
         ("IBR rounds per step", "-" if out["ibr_rounds_mean"] is None
          else f"mean {out['ibr_rounds_mean']:.2f}, max {out['ibr_rounds_max']}"),
         *([("W / W* per step", f"mean {out['poa_mean']:.4f}, p5 {out['poa_p5']:.4f}, min {out['poa_min']:.4f} "
@@ -167,10 +170,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return 0
     print(f"{base.trials} trials on common random numbers (seed {base.seed}), graph {base.graph}, "
           f"{base.depots} depots, {base.drones} drones")
-    print(f"  {'policy':<11}{'frac late':>10}{'s.e.':>9}{'step mean':>12}{'step median':>13}")
+    print(f"  {'policy':<11}{'frac late':>10}{'s.e.':>9}{'step mean':>12}{'busy median':>13}")
     for n, r in rows.items():
+        busy = r["step_time_busy_median_s"] or 0.0
         print(f"  {n:<11}{r['frac_late_mean']:>10.4f}{r['frac_late_sem']:>9.4f}"
-              f"{r['step_time_mean_s'] * 1e6:>9.1f} us{r['step_time_median_s'] * 1e6:>10.1f} us")
+              f"{r['step_time_mean_s'] * 1e6:>9.1f} us{busy * 1e6:>10.1f} us")
+    print("  (busy median: of the steps at which some hub took a turn; a step at which none could counts 0 "
+          "in the mean)")
     print("  paired differences of fraction late (same seeds):")
     for k, d in pairs.items():
         print(f"    {k:<20}{d['mean']:+.4f}  95% CI [{d['ci95_low']:+.4f}, {d['ci95_high']:+.4f}]")

@@ -27,15 +27,15 @@ def test_ratios_are_of_the_same_repeats(capsys):
     assert "plain" in rows[0] and "plain" not in rows[1]  # the plain loop is IBR's baseline only
 
 
-def test_medians_are_of_the_steps_with_planning(capsys):
+def test_medians_are_of_the_busy_steps(capsys):
     """A step at which no hub can plan counts 0 in the means (most steps: their median is 0); the
-    medians, and a global-view policy's against IBR's, are of the steps at which some hub planned."""
+    medians, and a global-view policy's against IBR's, are of the steps at which some hub took a turn."""
     assert bench.main(trials=1, policies=["ibr", "scoba"], as_json=True, configs=((5, 15),), repeats=1) == 0
     ibr, scoba = json.loads(capsys.readouterr().out)
-    assert ibr["step_median_s"]["median"] == 0.0 and 0.0 < ibr["planning_steps"] < 1.0
-    assert ibr["planning_step_median_s"]["median"] > 0.0
-    assert scoba["step_median_over_ibr"] == (scoba["planning_step_median_s"]["median"]
-                                             / ibr["planning_step_median_s"]["median"])
+    assert ibr["step_median_s"]["median"] == 0.0 and 0.0 < ibr["busy_steps"] < 1.0
+    assert ibr["busy_step_median_s"]["median"] > 0.0
+    assert scoba["step_median_over_ibr"] == (scoba["busy_step_median_s"]["median"]
+                                             / ibr["busy_step_median_s"]["median"])
 
 
 def test_text_labels_recorded_figures(capsys):
