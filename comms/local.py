@@ -23,7 +23,7 @@ import networkx as nx
 from agents import setup
 from agents.central import CentralPlanner
 from agents.hub import Hub
-from agents.policy import Policy
+from agents.policy import Policy, PolicyError
 from agents.registry import make_policy
 from agents.schedule import TurnSchedule
 from comms.cluster import Executor, LocalPool
@@ -227,11 +227,15 @@ def run_timed(config: SimulationConfig, trial: int) -> EpisodeResult:
     """:func:`run_episode` as the commands run their trials: before a process's first trial of a
     configuration its policy is warmed (:func:`agents.setup.warm`), as a hub process is before it
     says it is ready, so that what a first large turn loads (SciPy's solver, a compiled kernel: most
-    of a second) is not the planning time of a step of that trial."""
+    of a second) is not the planning time of a step of that trial. A policy that fails in the warming
+    turn (as large as any turn can be) is judged by the trial's own turns, as a hub process's is."""
     key = config.model_dump_json()
     if key not in _WARMED:
-        setup.warm(config, 1)
         _WARMED.add(key)
+        try:
+            setup.warm(config, 1)
+        except PolicyError:
+            pass
     return run_episode(config, trial)
 
 

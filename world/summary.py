@@ -26,6 +26,7 @@ def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
     frac = [r.frac_late for r in results]
     steps = np.concatenate([np.asarray(r.step_times, float) for r in results]) if results else np.zeros(0)
     rounds = np.concatenate([np.asarray(r.rounds, float) for r in results]) if results else np.zeros(0)
+    busy = steps[steps > 0.0]  # a step at which no hub can plan takes no turn and counts 0 (most steps)
     frac_mean, frac_sem = mean_sem(frac)
     gammas = [g for r in results for g in r.gammas]
     return {
@@ -37,8 +38,7 @@ def summarize(results: list[EpisodeResult]) -> dict[str, Any]:
         "step_time_mean_s": float(steps.mean()) if steps.size else None,
         "step_time_median_s": float(np.median(steps)) if steps.size else None,
         "step_time_p95_s": float(np.percentile(steps, 95)) if steps.size else None,
-        # a step at which no hub can plan takes no turn and counts 0 (most steps): the median of the others
-        "step_time_busy_median_s": float(np.median(busy)) if (busy := steps[steps > 0.0]).size else None,
+        "step_time_busy_median_s": float(np.median(busy)) if busy.size else None,
         "busy_step_share": float(busy.size / steps.size) if steps.size else None,
         "rounds_mean": float(rounds.mean()) if rounds.size else None,
         "rounds_max": int(rounds.max()) if rounds.size else None,

@@ -108,3 +108,19 @@ def test_a_process_warms_a_policy_before_its_first_timed_trial():
     probe = json.loads(out.stdout.strip().splitlines()[-1])
     assert probe["fresh"] and len(probe["loaded"]) > 10 and all(probe["loaded"])
     assert probe["warms"] == 2  # two configurations, three trials
+
+
+def test_a_policy_that_fails_only_in_the_warming_turn_is_judged_by_the_trial(monkeypatch):
+    """The warming turn is as large as any can be; a policy failing there (and nowhere in the trial)
+    runs its trials as if unwarmed, as a hub process does."""
+    from agents import setup
+    from agents.policy import PolicyError
+    from comms import local
+
+    def fails(config, h):
+        raise PolicyError("too large a turn")
+
+    monkeypatch.setattr(setup, "warm", fails)
+    monkeypatch.setattr(local, "_WARMED", set())
+    config = load(policy="edd", horizon=60)
+    assert _as_compared(local.run_timed(config, 0)) == _as_compared(run_episode(config, 0))
