@@ -21,7 +21,7 @@ from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import TickReport
 from world.optimum import StepWelfare
-from world.reference import POLICIES, ReferenceCompat
+from world.reference import ReferenceCompat
 from world.scenario import Scenario, city_map, depot_locations, package_box
 from world.streams import EpisodeStreams
 from world.tasks import Task, generate_tasks
@@ -39,9 +39,8 @@ def scenario(config: SimulationConfig) -> Scenario:
 
 
 def absolute_deadline(config: SimulationConfig) -> bool:
-    """Whether the policies' p is F(deadline) (the reference switch, for the policies it concerns:
-    :meth:`~world.reference.ReferenceCompat.for_policy`'s answer, without its copy of the switches)."""
-    return config.reference.absolute_deadline_p and config.policy in POLICIES["absolute_deadline_p"]
+    """Whether the policies' p is F(deadline) (the reference switch, for the policies it concerns)."""
+    return config.reference.reads("absolute_deadline_p", config.policy)
 
 
 def world(config: SimulationConfig, trial: int) -> World:

@@ -44,10 +44,14 @@ class ReferenceCompat(BaseModel):
     scoba_unit_backup: bool = Field(False, description="SCoBA's back-up: a success outcome is worth "
                                     "max(reward, 1 + its continuation), not reward + continuation")
 
+    def reads(self, switch: str, policy: str) -> bool:
+        """Whether the switch is on and the policy is one it can change (:data:`POLICIES`)."""
+        return getattr(self, switch) and policy in POLICIES[switch]
+
     def for_policy(self, policy: str) -> ReferenceCompat:
         """The same switches with those the policy never reads turned off (equal configurations then
         share one cache entry, and a switch's effect on a policy it does not touch is exactly 0)."""
-        return self.model_copy(update={k: False for k in type(self).model_fields if policy not in POLICIES[k]})
+        return self.model_copy(update={k: self.reads(k, policy) for k in type(self).model_fields})
 
     def on(self) -> list[str]:
         return [k for k in type(self).model_fields if getattr(self, k)]
