@@ -53,8 +53,9 @@ class EDD:
         choices = [IDLE] * len(view.drones)
         m = len(view.tasks)
         free = [not f < 1.0 for f in view.claim_fail]
-        if kernels.ranks(len(choices), m) and view.p[:m] * len(choices) == view.p:  # one row for all
-            kernels.edd_respond_one_row(view.p[:m], view.deadlines, free, choices)
+        row = kernels.shared_row(view.p, len(choices), m)
+        if row is not None:
+            kernels.edd_respond_one_row(row, view.deadlines, free, choices)
         else:
             kernels.edd_respond(view.p, view.deadlines, free, choices)
         return choices

@@ -74,8 +74,9 @@ class IBR:
     def _scan(self, view: ViewLists) -> list[int]:
         x = list(view.current)
         m = len(view.tasks)
-        if self.welfare == "max" and kernels.ranks(len(x), m) and view.p[:m] * len(x) == view.p:  # one row for all
-            kernels.ibr_respond_one_row(view.p[:m], view.claim_best, x)
+        row = kernels.shared_row(view.p, len(x), m) if self.welfare == "max" else None
+        if row is not None:
+            kernels.ibr_respond_one_row(row, view.claim_best, x)
         else:
             kernels.ibr_respond(view.p, view.claim_best, view.claim_fail, x, self.welfare == "max", [0.0] * m)
         return x

@@ -75,6 +75,13 @@ def ranks(n: int, m: int) -> bool:
     return n > 2 or m > 15
 
 
+def shared_row(p: list[float], n: int, m: int) -> list[float] | None:
+    """The row of m packages that all n drones of flat ``p`` share (a hub's own drones), when a
+    ranked scan of it pays (:func:`ranks`); else None."""
+    row = p[:m]
+    return row if ranks(n, m) and row * n == p else None
+
+
 def ibr_respond_one_row(p, claim_best, x) -> None:
     """:func:`ibr_respond` under welfare ``max`` when every drone has the same row ``p`` (a hub's own
     drones): a package another of them chooses is worth nothing more to a drone (p - max(best, p) is
