@@ -40,6 +40,7 @@ _NO_DRONES = np.zeros(0, dtype=int)
 _ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
+_NO_TURN = object()  # the claims of a turn not taken yet this tick (equal to no claims)
 Choices = tuple[tuple[int, int], ...]
 
 
@@ -61,6 +62,7 @@ class Hub:
         self.policy = policy
         self._respond_lists = getattr(policy, "respond_lists", None)
         self._list_pairs = getattr(policy, "list_pairs", LIST_PAIRS)
+        self._settles = getattr(policy, "settles", False) is True
         self._schedule = schedule
         self._book = TaskBook(scenario, spread, ties, absolute_deadline)
         self.t = -1
@@ -69,6 +71,8 @@ class Hub:
         self._peer_idle: dict[int, dict[int, tuple[int, ...]]] = {}
         self._peer_proposals: dict[int, dict[tuple[int, int], Choices]] = {}  # t -> (hub, round) -> choices
         self._choice: dict[int, int] = {}
+        self._last_claims: object = _NO_TURN  # what this tick's last turn read (a policy that settles)
+        self._proposed: Choices = ()  # and what it proposed
         self._cols: Columns | None = None
         self._hub_columns: dict[int, np.ndarray] = {}  # n -> read-only (n,) of this hub
         self._plannable: bool | None = None  # whether this tick has an idle drone and an available package
@@ -97,6 +101,7 @@ class Hub:
                 for stale in [t for t in book if t < report.t]:
                     del book[stale]
         self._choice = {}
+        self._last_claims = _NO_TURN
         if report.new_tasks:
             self._book.add(report.new_tasks)
         if report.attempted:
@@ -328,16 +333,20 @@ class Hub:
                        cols.travel(self.hub - 1, n), p_rows, choices, claim_best, claim_fail, pending_drones, weighed)
 
     def take_turn(self, t: int, r: int) -> Proposal:
-        """This hub's turn in round r: its idle drones respond; returns the proposal to publish, with
-        the wall time the planning took."""
+        """This hub's turn in round r: its idle drones respond (or, for a policy that settles, keep its
+        last proposal of the tick when the claims it reads are those of that turn); returns the proposal
+        to publish, with the wall time the planning took."""
         started = time.perf_counter()
         self.last_round = r
         if not self.can_plan(t):
             return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
         cols = self._columns(t)
-        drones = self._schedule.drone_order(t, r, self._idle)
         claims = self._claims(t, r, cols) if self._peer_proposals else None
         pending = self._pending(t, r) if self._peer_idle else []
+        if self._settles and claims == self._last_claims and not pending:
+            # its answer to these claims, handed back as the current choices, is that answer (Policy: settles)
+            return Proposal(t, r, self.hub, self._proposed, False, time.perf_counter() - started)
+        drones = self._schedule.drone_order(t, r, self._idle)
         current = self._current(drones, cols) if self._choice else None
         x = None
         weighed = len(drones) + sum([len(idle) for _, idle in pending]) if pending else len(drones)
@@ -349,10 +358,14 @@ class Hub:
         new = {d: ids[c] for d, c in zip(drones, x) if c != IDLE}
         changed = new != self._choice
         self._choice = new
-        return Proposal(t, r, self.hub, tuple(sorted(new.items())), changed, time.perf_counter() - started)
+        proposed = tuple(sorted(new.items()))
+        if self._settles:
+            self._last_claims, self._proposed = claims, proposed
+        return Proposal(t, r, self.hub, proposed, changed, time.perf_counter() - started)
 
     def adopt(self, t: int, choices: Choices) -> Proposal:
         """Take the fleet planner's decisions for this hub's drones (global-view policies)."""
         self.last_round = 1
         self._choice = dict(choices)
+        self._last_claims = _NO_TURN
         return Proposal(t=t, round=1, hub=self.hub, choices=tuple(sorted(choices)), changed=False, planning_s=0.0)

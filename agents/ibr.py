@@ -61,6 +61,18 @@ class IBR:
         return x
 
     @property
+    def settles(self) -> bool:
+        """Under welfare max, yes (:data:`agents.policy` ``settles``): a hub's drones share one row, so a
+        package another of them chooses is worth nothing more to a drone, and each drone in turn takes
+        the first package of the ranking by worth that no other chooses (:func:`kernels.ibr_respond_one_row`).
+        Then every package ranked before the last one taken is held, so one turn leaves the drones on
+        the top of the ranking, one each, and a turn from there finds each drone's own package the first
+        free to it, in any drone order (tested exhaustively on small hubs). Not claimed under
+        at-least-one, where a drone may join another's package: no search found a second turn that
+        moves one, but nothing above proves it."""
+        return self.welfare == "max"
+
+    @property
     def list_pairs(self) -> float:
         """A hub's turns as lists at any size under welfare max (its drones' one row: a short scan,
         :func:`kernels.ibr_respond_one_row`), else below the compiled kernel's size."""

@@ -31,6 +31,12 @@ Python lists, or None to be given the :class:`HubView` instead. A hub offers it 
 numpy arrays costs more than the turn's arithmetic (the built-in policies have it; a policy from outside
 the package always gets a HubView).
 
+Optional too: ``settles: bool``. It claims that the policy's answer x to a view, handed back to it as
+the drones' current choices with the same claims and the drones in any order, is x again. A hub whose
+claims have not changed since its last turn of the tick then proposes its last proposal again without
+asking the policy: the same outcome, at the cost of comparing the claims (IBR under welfare max
+declares it; ``mrta check-policy`` tests it).
+
 **The rules.** ``respond`` holds no state between calls and draws no random numbers: the order in
 which drones respond is the turn protocol's, so the outcome is a pure function of the seed. It must
 not write into the view (its arrays may be shared read-only). A choice must be IDLE or a column whose
@@ -164,8 +170,9 @@ def protocol_problem(policy: Any) -> str | None:
         return f"max_rounds must be at least 1 (got {policy.max_rounds})"
     if not callable(getattr(policy, "respond", None)):
         return "has no method respond(view)"
-    if not isinstance(getattr(policy, "centralisable", False), bool):
-        return f"centralisable must be bool, not {type(policy.centralisable).__name__}"
+    for claim in ("centralisable", "settles"):
+        if not isinstance(getattr(policy, claim, False), bool):
+            return f"{claim} must be bool, not {type(getattr(policy, claim)).__name__}"
     return None
 
 
@@ -201,6 +208,7 @@ class Checked:
         self.plans_for_peers = policy.plans_for_peers
         self.global_view = policy.global_view
         self.centralisable = getattr(policy, "centralisable", False)
+        self.settles = getattr(policy, "settles", False)
 
     def respond(self, view: HubView) -> np.ndarray:
         try:

@@ -16,12 +16,14 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from agents.policy import IDLE, HubView, PolicyError, protocol_problem, response_problem
+from agents import setup
+from agents.policy import IDLE, HubView, Policy, PolicyError, protocol_problem, response_problem
 from agents.registry import load_config, make_policy
-from comms.local import Episode, run_centralized_episode, run_episode
+from comms.local import Episode, HubsInProcess, run_centralized_episode, run_episode
 from world.comm_schedule import CommSchedule
 from world.config import SimulationConfig
 from world.messages import Commit
@@ -144,6 +146,54 @@ def legal_dispatches(config: SimulationConfig) -> str:
     return f"{', '.join(graphs)}: {total} dispatches, all legal"
 
 
+class _Asked:
+    """A policy with its ``settles`` claim taken away: every hub turn asks it."""
+
+    settles = False
+
+    def __init__(self, policy: Policy) -> None:
+        self._policy = policy
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._policy, name)
+
+
+def settles(config: SimulationConfig, views: int = 200, trials: int = 2) -> str:
+    """If it declares ``settles``: its answer to a random view, handed back as the current choices with
+    the drones in a random order, is the same answer; and trials in which hubs keep a settled proposal
+    give the outcomes, dispatches and rounds of trials in which every turn asks the policy (under the
+    complete and ring graphs)."""
+    policy = make_policy(config)
+    if not getattr(policy, "settles", False):
+        raise NotApplicable("it does not declare settles = True")
+    if policy.global_view:
+        raise NotApplicable("a global-view policy takes no hub turns")
+    rng = np.random.default_rng(1)
+    for _ in range(views):
+        view = _random_view(rng, int(rng.integers(0, 7)), int(rng.integers(0, 9)))
+        x = policy.respond(view)
+        order = rng.permutation(len(x))
+        again = view._replace(drones=view.drones[order], hubs=view.hubs[order], travel=view.travel[order],
+                              p=view.p[order], current=x[order])
+        for a in again:
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+        y = policy.respond(again)
+        if not np.array_equal(y, x[order]):
+            raise Failed(f"its answer {x[order].tolist()} handed back (t={view.t}) gave {np.asarray(y).tolist()}")
+    for graph in ("complete", "ring"):
+        for trial in range(trials):
+            episode = Episode.build(config.model_copy(update={"graph": graph}), trial)
+            asked = HubsInProcess(episode.graph, setup.hubs(config, trial, graph=episode.graph,
+                                                            policy=_Asked(episode.policy), turns=episode.schedule),
+                                  episode.schedule)
+            every = episode.run(asked, at_rest=asked.at_rest)
+            kept = run_episode(config.model_copy(update={"graph": graph}), trial)
+            if (every.outcomes, every.dispatches, every.rounds) != (kept.outcomes, kept.dispatches, kept.rounds):
+                raise Failed(f"{graph} graph, trial {trial}: keeping settled proposals changed the outcome")
+    return f"{views} answers handed back unchanged; {2 * trials} trials the same with every turn asked"
+
+
 def deployed(config: SimulationConfig) -> str:
     """A short run over Zenoh (router, recorder, hub processes, world on loopback) gives the in-process
     outcome package by package, with the same dispatches and rounds."""
@@ -190,6 +240,7 @@ CHECKS = (
     Check("protocol", "protocol: attributes, valid and pure answers", protocol),
     Check("deterministic", "deterministic for a seed", deterministic),
     Check("legal", "only idle drones, once; sensed reachable available packages", legal_dispatches),
+    Check("settles", "a settled answer is kept (if it declares settles)", settles),
     Check("deployed", "in-process = over Zenoh (short deployed run)", deployed, deploys=True),
     Check("centralised", "decentralised = centralised (all-seeing, complete)", centralised),
 )

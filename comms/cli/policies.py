@@ -72,8 +72,9 @@ def _check_policy(sub: argparse._SubParsersAction) -> None:
         "check-policy", help="run the conformance suite every built-in policy passes on a policy",
         description="Check a policy (a name, or package.module:Name for one from outside the package) against "
         "the protocol (agents/policy.py): its attributes and answers, determinism for a seed, only idle drones "
-        "dispatched and each once, only toward sensed, reachable, available packages, the same outcomes "
-        "in-process and over Zenoh (a short deployed run on loopback), and, if it declares centralisable, "
+        "dispatched and each once, only toward sensed, reachable, available packages, if it declares settles, "
+        "its answers handed back unchanged and the same outcomes when hubs keep settled proposals, the same "
+        "outcomes in-process and over Zenoh (a short deployed run on loopback), and, if it declares centralisable, "
         "decentralised equal to centralised when every hub sees everything under the complete graph; then its "
         "time per planning step beside IBR's on the same seeds. Exit status 0: every check passed; 1: some "
         "failed; 2: the policy cannot be loaded or is not a policy.")

@@ -23,8 +23,10 @@ IN_PROCESS = [c for c in conformance.CHECKS if not c.deploys]
 def test_every_policy_passes(policy, check):
     result = conformance.run_check(check, load(policy=policy, seed=3))
     assert result.passed is not False, result.detail
-    # the central planner's equality is declared by every policy that plans per hub
-    assert result.passed is True or (check.key == "centralised" and registry.spec(policy).global_view)
+    # the central planner's equality is declared by every policy that plans per hub; IBR (welfare max)
+    # alone declares that it settles
+    assert result.passed is True or (check.key == "centralised" and registry.spec(policy).global_view
+                                     or check.key == "settles" and policy != "ibr")
 
 
 @pytest.mark.parametrize("policy", [p for p in registry.POLICIES if p != "ibr"])
@@ -75,7 +77,18 @@ class _Unreachable:
         return np.full(len(view.drones), 0 if len(view.tasks) else IDLE)
 
 
+class _Restless:
+    """Claims to settle, but moves each drone one column on from its current choice."""
+
+    name, max_rounds, plans_for_peers, global_view, settles = "restless", 3, False, False, True
+
+    def respond(self, view):
+        k = len(view.tasks)
+        return np.array([(c + 1) % k if k else IDLE for c in view.current.tolist()], dtype=int)
+
+
 @pytest.mark.parametrize("policy,check,says", [
+    ("tests.agents.test_conformance:_Restless", "settles", "handed back"),
     ("tests.agents.test_conformance:_Lies", "protocol", "chose column"),
     ("tests.agents.test_conformance:_Lies", "legal", "policy tests.agents.test_conformance:_Lies: at t=3 chose column"),
     ("tests.agents.test_conformance:_Moody", "protocol", "two answers to the same view differ"),

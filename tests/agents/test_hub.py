@@ -173,3 +173,37 @@ def test_outcomes_are_those_of_views_and_scipy_alone(monkeypatch, case):
     monkeypatch.setattr(EDD, "list_pairs", 0)
     slow = run_episode(config, 1)
     assert fast.outcomes == slow.outcomes and fast.dispatches == slow.dispatches and fast.rounds == slow.rounds
+
+
+@pytest.mark.parametrize("case", [dict(), dict(depots=10, drones=100, horizon=60), dict(graph="ring", ties="deadline"),
+                                  dict(welfare="at-least-one", graph="star")],
+                         ids=lambda c: "-".join(map(str, c.values())) or "default")
+def test_a_hub_keeps_a_settled_proposal_without_asking_the_policy(monkeypatch, case):
+    """IBR under welfare max settles: a turn that reads the claims of the hub's last turn of the tick
+    keeps that turn's proposal without asking the policy, with the outcomes of asking it every turn.
+    Under at-least-one it does not settle, and every turn asks."""
+    from agents.ibr import IBR
+
+    def counted(config):
+        calls = [0]
+        for name in ("respond", "respond_lists"):
+            original = getattr(IBR, name)
+
+            def spy(policy, view, original=original):
+                calls[0] += 1
+                return original(policy, view)
+            monkeypatch.setattr(IBR, name, spy)
+        result = run_episode(config, 1)
+        return (result.outcomes, result.dispatches, result.rounds), calls[0]
+
+    config = load(seed=3, policy="ibr", **case)
+    with monkeypatch.context() as m:
+        kept, fewer = counted(config)
+    with monkeypatch.context() as m:
+        m.setattr(IBR, "settles", False)
+        asked, every = counted(config)
+    assert kept == asked
+    if case.get("welfare") == "at-least-one":
+        assert fewer == every > 0
+    else:
+        assert 0 < fewer < every * 0.9

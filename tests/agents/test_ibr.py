@@ -87,3 +87,34 @@ def test_complete_graph_never_sends_two_drones_to_one_package(monkeypatch):
 def test_empty_graph_can(monkeypatch):
     dup, wasted = _duplicates(monkeypatch, load(policy="ibr", graph="empty", conflict="high", seed=1), 6)
     assert dup > 0 and wasted > 0
+
+
+def test_under_welfare_max_an_answer_handed_back_is_the_answer_in_any_drone_order():
+    """What lets a hub keep a settled proposal (``IBR.settles``): every small hub, exhaustively (one
+    row of p shared by the hub's drones, as in every hub view; worth and claims on a coarse grid for
+    ties; every start, every order of the second turn), through both scans that answer it."""
+    import itertools
+
+    from agents import kernels
+
+    def turn(row, claims, x, one_row):
+        x = list(x)
+        if one_row:
+            kernels.ibr_respond_one_row(row, claims, x)
+        else:
+            kernels.ibr_respond(row * len(x), claims, [1.0 - c for c in claims], x, True, [0.0] * len(row))
+        return x
+
+    cases = 0
+    for m, n in [(0, 2), (1, 3), (2, 3), (3, 3), (3, 2), (4, 2)]:
+        for row in itertools.product((0.0, 0.5, 1.0), repeat=m):
+            for claims in itertools.product((0.0, 0.5), repeat=m):
+                for start in itertools.product(range(-1, m), repeat=n):
+                    for one_row in (True, False):
+                        x = turn(list(row), list(claims), start, one_row)
+                        for order in itertools.permutations(range(n)):
+                            again = [x[i] for i in order]
+                            assert turn(list(row), list(claims), again, one_row) == again, (row, claims, start, order)
+                            cases += 1
+    assert cases > 100_000
+    assert not IBR(welfare="at-least-one").settles and IBR().settles

@@ -163,8 +163,9 @@ def test_check_policy_on_the_shipped_example_passes_every_check(capsys):
     assert code == 0, err
     data = json.loads(out)
     assert data["passed"] and [c["check"] for c in data["checks"]] == [
-        "protocol", "deterministic", "legal", "deployed", "centralised"]
-    assert all(c["passed"] is True for c in data["checks"]), data["checks"]
+        "protocol", "deterministic", "legal", "settles", "deployed", "centralised"]
+    # it does not declare settles (its drones take packages in row order)
+    assert all(c["passed"] is (None if c["check"] == "settles" else True) for c in data["checks"]), data["checks"]
     assert data["step_time_mean_s"] > 0 and data["ibr_step_time_mean_s"] > 0
     assert data["step_time_ratio_to_ibr"] == pytest.approx(data["step_time_mean_s"] / data["ibr_step_time_mean_s"])
 
