@@ -139,7 +139,6 @@ class Kernel:
             return None
         if mode not in _MODES:
             raise ValueError(f"MRTA_KERNELS must be one of {', '.join(_MODES)}, not {mode!r}")
-            return None
         compiled = self.compiled()
         if compiled is None and mode == "numba":  # asked for explicitly: say it is missing
             raise RuntimeError("MRTA_KERNELS=numba but numba is not installed (pip install 'mrta[fast]')")
