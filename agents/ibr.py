@@ -62,7 +62,7 @@ class IBR:
 
     @property
     def settles(self) -> bool:
-        """Under welfare max, yes (:data:`agents.policy` ``settles``): a hub's drones share one row, so a
+        """Under welfare max, yes (``settles`` in :mod:`agents.policy`): a hub's drones share one row, so a
         package another of them chooses is worth nothing more to a drone, and each drone in turn takes
         the first package of the ranking by worth that no other chooses (:func:`kernels.ibr_respond_one_row`).
         Then every package ranked before the last one taken is held, so one turn leaves the drones on

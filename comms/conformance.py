@@ -182,13 +182,14 @@ def settles(config: SimulationConfig, views: int = 200, trials: int = 2) -> str:
         if not np.array_equal(y, x[order]):
             raise Failed(f"its answer {x[order].tolist()} handed back (t={view.t}) gave {np.asarray(y).tolist()}")
     for graph in ("complete", "ring"):
+        graphed = config.model_copy(update={"graph": graph})
         for trial in range(trials):
-            episode = Episode.build(config.model_copy(update={"graph": graph}), trial)
-            asked = HubsInProcess(episode.graph, setup.hubs(config, trial, graph=episode.graph,
+            episode = Episode.build(graphed, trial)
+            asked = HubsInProcess(episode.graph, setup.hubs(graphed, trial, graph=episode.graph,
                                                             policy=_Asked(episode.policy), turns=episode.schedule),
                                   episode.schedule)
             every = episode.run(asked, at_rest=asked.at_rest)
-            kept = run_episode(config.model_copy(update={"graph": graph}), trial)
+            kept = run_episode(graphed, trial)
             if (every.outcomes, every.dispatches, every.rounds) != (kept.outcomes, kept.dispatches, kept.rounds):
                 raise Failed(f"{graph} graph, trial {trial}: keeping settled proposals changed the outcome")
     return f"{views} answers handed back unchanged; {2 * trials} trials the same with every turn asked"
