@@ -184,7 +184,7 @@ def test_a_hub_keeps_a_settled_proposal_without_asking_the_policy(monkeypatch, c
     Under at-least-one it does not settle, and every turn asks."""
     from agents.ibr import IBR
 
-    def counted(config):
+    def counted(m, config):
         calls = [0]
         for name in ("respond", "respond_lists"):
             original = getattr(IBR, name)
@@ -192,16 +192,16 @@ def test_a_hub_keeps_a_settled_proposal_without_asking_the_policy(monkeypatch, c
             def spy(policy, view, original=original):
                 calls[0] += 1
                 return original(policy, view)
-            monkeypatch.setattr(IBR, name, spy)
+            m.setattr(IBR, name, spy)
         result = run_episode(config, 1)
         return (result.outcomes, result.dispatches, result.rounds), calls[0]
 
     config = load(seed=3, policy="ibr", **case)
     with monkeypatch.context() as m:
-        kept, fewer = counted(config)
+        kept, fewer = counted(m, config)
     with monkeypatch.context() as m:
         m.setattr(IBR, "settles", False)
-        asked, every = counted(config)
+        asked, every = counted(m, config)
     assert kept == asked
     if case.get("welfare") == "at-least-one":
         assert fewer == every > 0
