@@ -44,13 +44,13 @@ import zenoh
 
 from agents.registry import spec
 from comms.bus import acl, wire
+from comms.bus.injector import FaultInjector
 from comms.bus.live import LiveView, Watcher
 from comms.bus.private import private_dir, private_write
 from comms.bus.router import locators
 from comms.bus.spawn import Forked, serve
 from comms.bus.tls import UNIX_SOCKET, TlsFiles, make_run_pki
 from comms.bus.wire import Keys
-from comms.faults.injector import FaultInjector
 from comms.faults.plan import FaultPlan
 from comms.faults.proxy import FaultProxy
 from world.config import SimulationConfig
@@ -347,6 +347,30 @@ class Deployment:
                     p.popen.wait()
         if self.sockets is not None:
             shutil.rmtree(self.sockets, ignore_errors=True)
+
+    def role_args(self, name: str) -> list[str]:
+        """Process ``name``'s arguments as first started."""
+        return list(self.commands[name])
+
+    def signal_role(self, name: str, signum: int) -> None:
+        self.processes[name].popen.send_signal(signum)
+
+    def link(self, hub: int) -> FaultProxy:
+        return self.proxies[hub]
+
+    def release_spare(self, spare: str, token: str, role: str) -> None:
+        """The waiting process ``spare`` takes ``role``: its token ``token`` up, released, ready (the
+        role's token once more)."""
+        assert self.watcher is not None
+        process = self.processes[spare]
+        self.wait_alive({token: (1, process)})
+        before = self.watcher.appeared(role)
+        process.popen.send_signal(signal.SIGUSR1)
+        self.processes[role] = self.processes.pop(spare)  # in the processes at every moment
+        self.wait_alive({role: (before + 1, process)})
+
+    def add_segment(self, path: Path) -> None:
+        self.segments.append(path)
 
     def restart_router(self) -> None:
         """Kill site 1's router and start it again where it listened (clients reconnect by

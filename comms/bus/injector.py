@@ -13,19 +13,50 @@ from __future__ import annotations
 import signal
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from comms.bus import acl
 from comms.faults.plan import FaultPlan
+from comms.faults.proxy import FaultProxy
 
-if TYPE_CHECKING:
-    from comms.bus.deploy import Deployment
+
+class FaultTarget(Protocol):
+    """What a fault plan acts on: a deployment's processes, router and links, by name
+    (:class:`comms.bus.deploy.Deployment`)."""
+
+    logs: Path
+    run: str
+    mcap: Path
+
+    def spawn(self, role: str, args: list[str], name: str | None = None) -> object:
+        """Start process ``name`` (default: the role) running ``role`` with ``args``."""
+        ...
+
+    def role_args(self, name: str) -> list[str]:
+        """Process ``name``'s arguments as first started."""
+        ...
+
+    def signal_role(self, name: str, signum: int) -> None: ...
+
+    def restart_router(self) -> None: ...
+
+    def link(self, hub: int) -> FaultProxy:
+        """The proxy on hub ``hub``'s link to its router."""
+        ...
+
+    def release_spare(self, spare: str, token: str, role: str) -> None:
+        """The waiting process ``spare`` (its liveliness ``token`` up) takes ``role``; back when it is."""
+        ...
+
+    def add_segment(self, path: Path) -> None:
+        """A recording file that the run's recording continues in."""
+        ...
 
 
 class FaultInjector:
     """Carries out a fault plan as the world's ticks go by (called after each tick it reports)."""
 
-    def __init__(self, deployment: Deployment, plan: FaultPlan) -> None:
+    def __init__(self, deployment: FaultTarget, plan: FaultPlan) -> None:
         self.d = deployment
         self.pending = sorted(((f.at, "do", f) for f in plan.faults), key=lambda x: x[0])
         self.log: list[str] = []
@@ -33,7 +64,7 @@ class FaultInjector:
         recorders = 0
         for f in sorted(plan.faults, key=lambda f: f.at):
             if f.kind == "kill-hub" and f.until is not None and f.hub is not None:  # a hub kind has a hub
-                self._spare(f, acl.hub_role(f.hub), list(self.d.commands[acl.hub_role(f.hub)]))
+                self._spare(f, acl.hub_role(f.hub), self.d.role_args(acl.hub_role(f.hub)))
             elif f.kind == "restart-recorder":
                 recorders += 1
                 self._spare(f, acl.RECORDER, self._recorder_args(recorders, f))
@@ -51,7 +82,7 @@ class FaultInjector:
         d = self.d
         segment = d.logs / f"{d.run}.seg{index}.mcap"
         previous = d.mcap if index == 1 else d.logs / f"{d.run}.seg{index - 1}.mcap"
-        args = list(d.commands[acl.RECORDER])
+        args = d.role_args(acl.RECORDER)
         args[args.index("--out") + 1] = str(segment)
         restarted = f.at if f.until is None else f.until
         return args + ["--segment", str(index), "--previous", previous.name,
@@ -61,15 +92,8 @@ class FaultInjector:
     def _release(self, f) -> None:
         """The spare of this fault takes the role: waiting (its spare's token), released, ready (the
         role's token once more)."""
-        d = self.d
-        assert d.watcher is not None
         role, n = self._spares.pop(id(f))
-        spare = d.processes[self._name(role, n)]
-        d.wait_alive({acl.spare_token(role, n): (1, spare)})
-        before = d.watcher.appeared(role)
-        spare.popen.send_signal(signal.SIGUSR1)
-        d.processes[role] = d.processes.pop(spare.role)  # in the deployment's processes at every moment
-        d.wait_alive({role: (before + 1, spare)})
+        self.d.release_spare(self._name(role, n), acl.spare_token(role, n), role)
 
     def after_tick(self, tick: int) -> None:
         while self.pending and self.pending[0][0] <= tick + 1:
@@ -87,21 +111,21 @@ class FaultInjector:
         d = self.d
         self._note(f"{f.kind}{f' hub {f.hub}' if f.hub else ''} at tick {tick}")
         if f.kind == "kill-hub":
-            d.processes[acl.hub_role(f.hub)].popen.kill()
+            d.signal_role(acl.hub_role(f.hub), signal.SIGKILL)
         elif f.kind == "stall-hub":
-            d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGSTOP)
+            d.signal_role(acl.hub_role(f.hub), signal.SIGSTOP)
         elif f.kind == "restart-router":
             d.restart_router()
         elif f.kind == "restart-recorder":
-            d.processes[acl.RECORDER].popen.kill()
+            d.signal_role(acl.RECORDER, signal.SIGKILL)
             if f.until is None:
                 self._restart_recorder(f)
         elif f.kind == "delay-link":
-            d.proxies[f.hub].delay(f.delay_ms / 1000.0)
+            d.link(f.hub).delay(f.delay_ms / 1000.0)
         elif f.kind == "drop-link":
-            d.proxies[f.hub].blackhole()
+            d.link(f.hub).blackhole()
         elif f.kind == "cut-link":
-            d.proxies[f.hub].cut()
+            d.link(f.hub).cut()
 
     def _undo(self, f, tick: int) -> None:
         d = self.d
@@ -109,14 +133,14 @@ class FaultInjector:
         if f.kind == "kill-hub":
             self._release(f)
         elif f.kind == "stall-hub":
-            d.processes[acl.hub_role(f.hub)].popen.send_signal(signal.SIGCONT)
+            d.signal_role(acl.hub_role(f.hub), signal.SIGCONT)
         elif f.kind == "restart-recorder":
             self._restart_recorder(f)
         elif f.kind in ("delay-link", "drop-link", "cut-link"):
-            d.proxies[f.hub].restore()
+            d.link(f.hub).restore()
 
     def _restart_recorder(self, f) -> None:
         d = self.d
-        args = d.commands[self._name(*self._spares[id(f)])]
-        d.segments.append(Path(args[args.index("--out") + 1]))
+        args = d.role_args(self._name(*self._spares[id(f)]))
+        d.add_segment(Path(args[args.index("--out") + 1]))
         self._release(f)
