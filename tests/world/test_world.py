@@ -213,3 +213,16 @@ def test_flight_times_drawn_when_the_world_is_made_are_the_counter_hash_of_each_
         drawn.flight_times(len(drawn.hub_of), 0)
     with pytest.raises(ValueError, match="no package"):
         drawn.flight_times(0, -1)
+
+
+def test_the_tuples_built_positionally_have_their_fields_in_that_order():
+    """The world and its clock build these with ``tuple.__new__`` and the values in this order (a third
+    of the named constructor's cost): a field added or moved must change those lines too
+    (world/world.py, world/clock.py)."""
+    from world.messages import Arrival, Commit, TickReport
+    from world.world import Flight
+
+    assert Arrival._fields == ("drone", "task", "time", "outcome")
+    assert TickReport._fields == ("t", "hub", "new_tasks", "arrivals", "idle", "absent", "attempted")
+    assert Flight._fields == ("task", "depart", "arrive", "leave", "back")
+    assert Commit._fields == ("t", "rounds", "absent")
