@@ -34,6 +34,7 @@ from agents.registry import decentralised, load_config, params_of, spec
 from comms.local import run_episode, run_trials
 from comms.plain import plain_trial
 from world.config import SimulationConfig
+from world.summary import summarize
 
 CONFIGS = ((5, 15), (5, 50), (10, 100))
 # SCoBA's tree grows exponentially with its candidates (a 10-depot hub senses over 100 packages at the
@@ -71,12 +72,12 @@ def time_project(config: SimulationConfig) -> dict:
     started = time.perf_counter()
     results = run_trials(config, workers=1)
     wall = time.perf_counter() - started
-    steps = [s for r in results for s in r.step_times]
-    busy = [s for s in steps if s > 0.0]  # steps at which some hub took a turn
-    return {"wall_per_trial_s": wall / config.trials, "step_mean_s": float(np.mean(steps)),
-            "step_median_s": float(np.median(steps)),
-            "busy_step_median_s": float(np.median(busy)) if busy else 0.0, "busy_steps": len(busy) / len(steps),
-            "frac_late": float(np.mean([r.frac_late for r in results])), "steps": steps}
+    summary = summarize(results)
+    return {"wall_per_trial_s": wall / config.trials, "step_mean_s": summary["step_time_mean_s"],
+            "step_median_s": summary["step_time_median_s"],
+            "busy_step_median_s": summary["step_time_busy_median_s"] or 0.0,
+            "busy_steps": summary["busy_step_share"], "frac_late": summary["frac_late_mean"],
+            "steps": [s for r in results for s in r.step_times]}
 
 
 def time_plain(config: SimulationConfig) -> dict:
