@@ -39,9 +39,6 @@ class TurnSchedule:
         # per period, per hub order: its phases and each hub's place (shared by the schedules of one graph)
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
         self._hub_draws: dict[int, list[tuple[int, ...]]] = {}  # round 1's, per block of ticks
-        self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
-        self._last_draws: tuple[int, list[float]] = (-1, [])  # round 1's of the last tick asked
-        self._width = 16  # drones drawn for
 
     def _block(self, t: int, field: int, ids: list[int]) -> np.ndarray:
         """Round 1's (ticks, ids) uniforms of the block of ticks holding tick t: entry [s, i] is
@@ -107,24 +104,10 @@ class TurnSchedule:
         return cached
 
     def drone_order(self, t: int, r: int, drones) -> list[int]:
-        """The order in which a hub's idle drones respond in round r of tick t. Round 1's draws are
-        made for a block of ticks at once; a later round's, which few ticks have, for its drones
-        alone, one after another (the same bits: cheaper than numpy for a few drones)."""
+        """The order in which a hub's idle drones respond in round r of tick t: by each asked drone's
+        own draw, one after another (most turns have one idle drone or a few; a block of draws for
+        every drone and tick would mostly be thrown away)."""
         if len(drones) < 2:
             return list(drones)
-        if r > 1:
-            key = self._key
-            return sorted(drones, key=lambda d: counter_uniform(key, pack(_DRONE_ORDER, r, d, t)))
-        return sorted(drones, key=self._drone_draws_at(t, max(drones)).__getitem__)
-
-    def _drone_draws_at(self, t: int, top: int) -> list[float]:
-        """Round 1's draws of drones 0..top (at least) at tick t."""
-        if self._last_draws[0] == t and len(self._last_draws[1]) > top:
-            return self._last_draws[1]
-        self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
-        block = self._drone_draws.get(t // _BLOCK)
-        if block is None or block.shape[1] <= top:
-            block = self._drone_draws[t // _BLOCK] = self._block(t, _DRONE_ORDER, list(range(self._width)))
-        draws = block[t % _BLOCK].tolist()
-        self._last_draws = (t, draws)
-        return draws
+        key = self._key
+        return sorted(drones, key=lambda d: counter_uniform(key, pack(_DRONE_ORDER, r, d, t)))

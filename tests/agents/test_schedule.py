@@ -1,4 +1,4 @@
-"""The turn schedule's drone orders, however they are drawn in blocks, are the counter hash's."""
+"""The turn schedule's drone orders are the counter hash's."""
 
 import numpy as np
 
