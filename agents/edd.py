@@ -50,6 +50,8 @@ class EDD:
 
     @staticmethod
     def _scan(view: ViewLists) -> list[int]:
+        if len(view.drones) == 1:  # most turns
+            return [kernels.edd_respond_alone(view.p, view.deadlines, view.claim_fail)]
         choices = [IDLE] * len(view.drones)
         m = len(view.tasks)
         free = [not f < 1.0 for f in view.claim_fail]

@@ -41,6 +41,7 @@ _ALL_IDLE: dict[int, np.ndarray] = {}  # n -> read-only (n,) IDLE
 _BLANK: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # k -> read-only zeros(k), ones(k), zeros((0, k))
 _NOBODY: frozenset[int] = frozenset()
 _NO_TURN = object()  # the claims of a turn not taken yet this tick (equal to no claims)
+_tuple = tuple.__new__  # Proposal and ViewLists with the fields in order: a third of their constructors' cost
 Choices = tuple[tuple[int, int], ...]
 
 
@@ -302,8 +303,8 @@ class Hub:
         for h, idle in pending:  # one row per hub, repeated for its drones
             waiting += idle
             weighed += cols.weighed_list(h - 1) * len(idle)
-        return ViewLists(t, drones, cols.ids, cols.deadline_list, cols.p_list(self.hub - 1) * n,
-                         current if current is not None else [IDLE] * n, best, fail, waiting, weighed)
+        return _tuple(ViewLists, (t, drones, cols.ids, cols.deadline_list, cols.p_list(self.hub - 1) * n,
+                                  current if current is not None else [IDLE] * n, best, fail, waiting, weighed))
 
     def _view(self, t: int, drones: list[int], cols: Columns, claims, pending, current) -> HubView:
         k, n = len(cols.ids), len(drones)
@@ -345,7 +346,7 @@ class Hub:
         pending = self._pending(t, r) if self._peer_idle else []
         if self._settles and claims == self._last_claims and not pending:
             # its answer to these claims, handed back as the current choices, is that answer (Policy: settles)
-            return Proposal(t, r, self.hub, self._proposed, False, time.perf_counter() - started)
+            return _tuple(Proposal, (t, r, self.hub, self._proposed, False, time.perf_counter() - started))
         drones = self._schedule.drone_order(t, r, self._idle)
         current = self._current(drones, cols) if self._choice else None
         x = None
@@ -358,10 +359,10 @@ class Hub:
         new = {d: ids[c] for d, c in zip(drones, x) if c != IDLE}
         changed = new != self._choice
         self._choice = new
-        proposed = tuple(sorted(new.items()))
+        proposed = tuple(sorted(new.items()) if len(new) > 1 else new.items())
         if self._settles:
             self._last_claims, self._proposed = claims, proposed
-        return Proposal(t, r, self.hub, proposed, changed, time.perf_counter() - started)
+        return _tuple(Proposal, (t, r, self.hub, proposed, changed, time.perf_counter() - started))
 
     def adopt(self, t: int, choices: Choices) -> Proposal:
         """Take the fleet planner's decisions for this hub's drones (global-view policies)."""

@@ -84,6 +84,8 @@ class IBR:
         return self._scan(view)
 
     def _scan(self, view: ViewLists) -> list[int]:
+        if len(view.drones) == 1:  # most turns
+            return [kernels.ibr_respond_alone(view.p, view.claim_best, view.claim_fail, self.welfare == "max")]
         x = list(view.current)
         m = len(view.tasks)
         row = kernels.shared_row(view.p, len(x), m) if self.welfare == "max" else None

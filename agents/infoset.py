@@ -191,8 +191,9 @@ class Columns:
             if "p" in self.__dict__ or h in self._columns:
                 row = self.p_of(h).tolist()
             else:  # one by one at any size: cheaper than the column's arrays made for one turn's list
-                t = self.now
-                row = [prepared_success(r[1] - t, r[2][h], r[3][h]) for r in self._rows]
+                t = self.now  # prepared_success's operations in line (a call per package costs as much again)
+                row = [0.5 + z * (0.75 - 0.25 * z * z) for r in self._rows for z in [(r[1] - t - r[2][h]) * r[3][h]]
+                       for z in [-1.0 if z < -1.0 else 1.0 if z > 1.0 else z]]
             self._lists[h] = row
         return row
 

@@ -69,6 +69,21 @@ def edd_respond(p, deadlines, free, x) -> None:
             free[best] = False
 
 
+def ibr_respond_alone(p, claim_best, claim_fail, use_max) -> int:
+    """:func:`ibr_respond` of a lone drone (no other drone of its hub chooses): its first package of
+    largest positive gain over the claims alone, else -1."""
+    gains = list(map(operator.sub, p, claim_best) if use_max else map(operator.mul, p, claim_fail))
+    best = max(gains, default=0.0)
+    return gains.index(best) if best > 0.0 else -1
+
+
+def edd_respond_alone(p, deadlines, claim_fail) -> int:
+    """:func:`edd_respond` of a lone drone: the unclaimed (joint failure 1), reachable package of
+    earliest deadline (the first of equal ones), else -1."""
+    reachable = [k for k, (v, f) in enumerate(zip(p, claim_fail)) if v > 0.0 and not f < 1.0]
+    return min(reachable, key=deadlines.__getitem__) if reachable else -1
+
+
 def ranks(n: int, m: int) -> bool:
     """Whether n drones sharing one row of m packages are scanned faster by a ranking (the one-row
     scans below) than by the kernels: from three drones, or from 16 packages (measured)."""

@@ -102,3 +102,20 @@ def test_a_book_makes_the_rows_it_misses_as_the_scenario_makes_them(monkeypatch)
         assert repr(list(cold._rows.values())) == repr(list(warm._rows.values()))
         assert repr([row[2:] for row in cold._rows.values()]) == repr(expected)
     scenario._rows.clear()
+
+
+def test_a_row_one_by_one_is_prepared_success_at_the_edges():
+    """p_list's operations in line are prepared_success's: the same bits where the clip binds, at its
+    ends exactly, for an unreachable hub (mu inf) and a zero-width distribution (mu 0)."""
+    from world.travel import prepared_success
+
+    mus = [0.0, 3.0, np.inf, 7.5, 2.0]
+    invs = [1e300, 0.5, 1.0, 1 / 3, 0.25]
+    deadlines = [0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 12.5, 30.0]
+    rows = [(0.0, d, tuple(mus), tuple(invs), (True,) * 5) for d in deadlines]
+    packages = Packages(list(range(len(rows))), rows, 5)
+    for now in (0, 1, 2, 5):
+        for h in range(5):
+            got = Columns(now, packages).p_list(h)
+            assert np.array(got).tobytes() == np.array([prepared_success(d - now, mus[h], invs[h]) for d in deadlines]).tobytes()
+    assert {0.0, 1.0} <= set(Columns(0, packages).p_list(1) + Columns(5, packages).p_list(1))  # both clips bound

@@ -89,6 +89,22 @@ def test_one_row_kernels_are_the_kernels():
         assert fast == x
 
 
+def test_lone_drone_kernels_are_the_kernels():
+    """A lone drone's short answers are what the kernels give for one drone, under both welfares."""
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        k = int(rng.integers(0, 12))
+        row, claims, current, deadlines = _one_row(rng, 1, k)
+        fail = (np.round(rng.random(k), 1) * (rng.random(k) < 0.5)).tolist() if rng.random() < 0.5 else [1.0 - c for c in claims]
+        for use_max in (True, False):
+            x = list(current)
+            kernels.ibr_respond(row, claims, fail, x, use_max, [0.0] * k)
+            assert kernels.ibr_respond_alone(row, claims, fail, use_max) == x[0]
+        x = [IDLE]
+        kernels.edd_respond(row, deadlines, [not f < 1.0 for f in fail], x)
+        assert kernels.edd_respond_alone(row, deadlines, fail) == x[0]
+
+
 @pytest.mark.parametrize("policy", [IBR(), EDD()])
 def test_one_row_views_take_the_short_scan(monkeypatch, policy):
     """The policies' list path on a hub's view (one row of p for all its drones) runs the short scan

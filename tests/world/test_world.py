@@ -218,11 +218,15 @@ def test_flight_times_drawn_when_the_world_is_made_are_the_counter_hash_of_each_
 def test_the_tuples_built_positionally_have_their_fields_in_that_order():
     """The world and its clock build these with ``tuple.__new__`` and the values in this order (a third
     of the named constructor's cost): a field added or moved must change those lines too
-    (world/world.py, world/clock.py)."""
-    from world.messages import Arrival, Commit, TickReport
+    (world/world.py, world/clock.py, agents/hub.py)."""
+    from agents.policy import ViewLists
+    from world.messages import Arrival, Commit, Proposal, TickReport
     from world.world import Flight
 
     assert Arrival._fields == ("drone", "task", "time", "outcome")
     assert TickReport._fields == ("t", "hub", "new_tasks", "arrivals", "idle", "absent", "attempted")
     assert Flight._fields == ("task", "depart", "arrive", "leave", "back")
     assert Commit._fields == ("t", "rounds", "absent")
+    assert Proposal._fields == ("t", "round", "hub", "choices", "changed", "planning_s")
+    assert ViewLists._fields == ("t", "drones", "tasks", "deadlines", "p", "current", "claim_best", "claim_fail",
+                                 "pending_drones", "pending")
