@@ -1,4 +1,4 @@
-"""The turn schedule's drone orders are the counter hash's."""
+"""The turn schedule's drone orders, drawn one by one or in blocks, are the counter hash's."""
 
 import numpy as np
 
@@ -16,3 +16,9 @@ def test_drone_orders_of_every_round_are_the_counter_hash():
         drones = sorted(rng.choice(40, int(rng.integers(2, 8)), replace=False).tolist())
         by_hash = sorted(drones, key=lambda d: counter_uniform(0xC0FFEE, pack(_DRONE_ORDER, r, d, t)))
         assert schedule.drone_order(t, r, drones) == by_hash
+    assert schedule._drone_draws  # many drones drew blocks
+    few = TurnSchedule(graph, key=0xC0FFEE)
+    for t in range(50):
+        drones = [3, 9, 27][: 2 + t % 2]
+        assert few.drone_order(t, 1, drones) == sorted(drones, key=lambda d: counter_uniform(0xC0FFEE, pack(_DRONE_ORDER, 1, d, t)))
+    assert not few._drone_draws  # a few drew one by one
