@@ -10,6 +10,7 @@ reference code: Hungarian and SCoBA) evaluates p at the absolute deadline, F(dea
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
 
@@ -21,6 +22,7 @@ from world.tasks import Task
 from world.travel import Spread, prepared_cdf, prepared_success
 
 _SCALAR_UP_TO = 24
+_deadline = operator.itemgetter(1)  # of a package's row
 T = TypeVar("T")
 
 
@@ -58,7 +60,7 @@ class Packages:
         self.ids = ids  # package numbers, in order
         self.rows = rows  # per package: (start, deadline, mu row, inverse half-width row, in range row)
         self._h = n_hubs
-        self.deadline_list = [r[1] for r in rows]
+        self.deadline_list = list(map(_deadline, rows))
         self._travel: dict[tuple[int, int], np.ndarray] = {}
         self._columns: dict[tuple[int, int], np.ndarray] = {}
 
@@ -295,7 +297,7 @@ class TaskBook:
         self.available(t)
         if self._sorted is None:
             ids = sorted(self._rows)
-            self._sorted = Packages(ids, [self._rows[k] for k in ids], self._scenario.n_hubs)
+            self._sorted = Packages(ids, list(map(self._rows.__getitem__, ids)), self._scenario.n_hubs)
         packages = self._sorted
         order = self._ties.order(t, packages.ids, packages.deadline_list)
         if order is not None:

@@ -26,7 +26,8 @@ from world.streams import counter_uniform, counter_uniform_words, pack
 _HUB_ORDER, _DRONE_ORDER = 1, 2
 _BLOCK = 256  # ticks whose round-1 orders are drawn together (one vectorised hash per block)
 _T_LIMIT = 1 << 24  # the counter word's tick field
-_FEW = 3  # idle drones drawn one by one (about 1.3 us each; a block of 256 ticks x 16 drones costs about 130 us)
+_FEW = 3  # idle drones drawn one by one (about 1.3 us each; a block of 256 ticks x 16 drones costs about 60 us)
+_CHUNK = 16  # drones per block of draws
 _GROUPED: dict[tuple, dict] = {}
 
 
@@ -40,9 +41,9 @@ class TurnSchedule:
         # per period, per hub order: its phases and each hub's place (shared by the schedules of one graph)
         self._grouped = [_GROUPED.setdefault(p.edges, {}) for p in self._comm.periods]
         self._hub_draws: dict[int, list[tuple[int, ...]]] = {}  # round 1's, per block of ticks
-        self._drone_draws: dict[int, np.ndarray] = {}  # round 1's, per block of ticks
-        self._last_draws: tuple[int, list[float]] = (-1, [])  # round 1's of the last tick asked
-        self._width = 16  # drones drawn for
+        self._drone_draws: dict[tuple[int, int], np.ndarray] = {}  # round 1's, per block of ticks and chunk of drones
+        self._rows_at = -1  # the last tick asked for chunks' draws, and those draws
+        self._rows: dict[int, list[float]] = {}
 
     def _block(self, t: int, field: int, ids: list[int]) -> np.ndarray:
         """Round 1's (ticks, ids) uniforms of the block of ticks holding tick t: entry [s, i] is
@@ -110,23 +111,29 @@ class TurnSchedule:
     def drone_order(self, t: int, r: int, drones) -> list[int]:
         """The order in which a hub's idle drones respond in round r of tick t, by each drone's draw (the
         same bits however drawn). A few drones draw one after another; round 1 of a hub with more idle
-        drones than _FEW draws for a block of ticks and drones at once, which later turns of the block
-        read (most turns have one idle drone or a few, where a block would mostly be thrown away)."""
+        drones than _FEW reads blocks of draws, each for a block of ticks and _CHUNK consecutive
+        drones, drawn at once when first read (most turns have one idle drone or a few, where a block
+        would mostly be thrown away; a hub's drones are consecutive, so it reads one chunk or two)."""
         if len(drones) < 2:
             return list(drones)
-        if r == 1 and (len(drones) > _FEW or t // _BLOCK in self._drone_draws):
-            return sorted(drones, key=self._drone_draws_at(t, max(drones)).__getitem__)
+        if r == 1 and len(drones) > _FEW:
+            rows = self._draw_rows(t, drones)
+            return sorted(drones, key=lambda d: rows[d // _CHUNK][d % _CHUNK])
         key = self._key
         return sorted(drones, key=lambda d: counter_uniform(key, pack(_DRONE_ORDER, r, d, t)))
 
-    def _drone_draws_at(self, t: int, top: int) -> list[float]:
-        """Round 1's draws of drones 0..top (at least) at tick t."""
-        if self._last_draws[0] == t and len(self._last_draws[1]) > top:
-            return self._last_draws[1]
-        self._width = max(self._width, 1 << top.bit_length())  # powers of two: few redraws as higher drones ask
-        block = self._drone_draws.get(t // _BLOCK)
-        if block is None or block.shape[1] <= top:
-            block = self._drone_draws[t // _BLOCK] = self._block(t, _DRONE_ORDER, list(range(self._width)))
-        draws = block[t % _BLOCK].tolist()
-        self._last_draws = (t, draws)
-        return draws
+    def _draw_rows(self, t: int, drones) -> dict[int, list[float]]:
+        """Round 1's draws at tick t of the chunks of drones holding these (chunk c: drones
+        c * _CHUNK and on), kept for the tick's other turns."""
+        if self._rows_at != t:
+            self._rows_at, self._rows = t, {}
+        rows = self._rows
+        for c in {d // _CHUNK for d in drones}:
+            if c not in rows:
+                at = (t // _BLOCK, c)
+                block = self._drone_draws.get(at)
+                if block is None:
+                    drawn = list(range(c * _CHUNK, (c + 1) * _CHUNK))
+                    block = self._drone_draws[at] = self._block(t, _DRONE_ORDER, drawn)
+                rows[c] = block[t % _BLOCK].tolist()
+        return rows
