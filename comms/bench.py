@@ -270,7 +270,7 @@ def measure_deployment(depots: int, drones: int, policy: str = "ibr", trials: in
     import tempfile
     from pathlib import Path
 
-    from comms.bus.deploy import Deployment
+    from comms.deploy.deployment import Deployment
 
     config = load_config(policy=policy, depots=depots, drones=drones, trials=trials)
     load = _load()

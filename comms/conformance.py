@@ -198,7 +198,7 @@ def settles(config: SimulationConfig, views: int = 200, trials: int = 2) -> str:
 def deployed(config: SimulationConfig) -> str:
     """A short run over Zenoh (router, recorder, hub processes, world on loopback) gives the in-process
     outcome package by package, with the same dispatches and rounds."""
-    from comms.bus.deploy import Deployment
+    from comms.deploy.deployment import Deployment
 
     config = config.model_copy(update=DEPLOYED | {"trials": 1})
     with tempfile.TemporaryDirectory(prefix="mrta-check-") as logs:

@@ -1,2 +1,2 @@
-"""The Zenoh deployment: strict wire models and keys, the ACL, the roles (router, world, hubs, fleet
-planner, watcher) and ``mrta run``'s process supervisor."""
+"""The Zenoh transport: strict wire models and keys, the ACL, the sessions and the nodes (router, world,
+hubs, fleet planner, watcher); ``mrta run``'s deployment of them is :mod:`comms.deploy`."""

@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.registry import decentralised, names, spec
-from comms.cli import add_cluster_flag, add_episode_flags, config_from, executor_from, progress_bar
+from comms.cli import add_cluster_flag, executor_from, progress_bar
+from comms.flags import add_episode_flags, config_from
 from world.config import ConfigError
 from world.summary import batch_output, describe
 
@@ -66,7 +67,7 @@ def results_table(out: dict[str, Any]) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from comms.bus.deploy import DeployError, Deployment
+    from comms.deploy.deployment import DeployError, Deployment
 
     config = config_from(args)
     started = time.perf_counter()

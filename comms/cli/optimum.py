@@ -7,7 +7,8 @@ import argparse
 import json
 from typing import Any
 
-from comms.cli import add_episode_flags, config_from, progress_bar
+from comms.cli import progress_bar
+from comms.flags import add_episode_flags, config_from
 from world.config import ConfigError
 from world.summary import describe
 

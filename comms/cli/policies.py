@@ -9,7 +9,7 @@ from collections.abc import Mapping
 
 from agents.policy import PolicyError
 from agents.registry import load_config, spec
-from comms.cli import policy_ref
+from comms.flags import policy_ref
 
 
 def cmd_check_policy(args: argparse.Namespace) -> int:

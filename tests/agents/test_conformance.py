@@ -2,7 +2,7 @@
 built-in ones and the shipped example from outside the package, through the same check functions.
 The suite's deployed check runs here for the example only (through the command, in
 tests/comms/cli/test_check_policy.py); the built-in policies' deployed runs are compared with
-in-process ones at greater length in tests/comms/bus/test_deploy.py."""
+in-process ones at greater length in tests/comms/deploy/test_deployment.py."""
 
 import numpy as np
 import pytest

@@ -21,7 +21,7 @@ import pytest
 from comms.bus.acl import hub_role, router_name
 from comms.recording.audit import audit
 from comms.bus.tls import make_run_pki
-from comms.bus.deploy import Deployment, Hosts
+from comms.deploy.deployment import Deployment, Hosts
 from comms.local import run_episode
 from comms.recording.read import read
 from agents.registry import load_config as load

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from agents.registry import load_config as load
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.local import run_episode
 
 pytestmark = pytest.mark.timeout(400)

@@ -11,7 +11,7 @@ import zenoh
 
 from agents.registry import load_config as load
 from comms.bus import wire
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.local import run_episode
 from comms.recording.analysis import analyze
 from comms.recording.audit import audit

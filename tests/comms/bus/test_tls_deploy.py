@@ -12,7 +12,7 @@ import zenoh
 from comms.bus.acl import client_config, hub_role, read_credentials
 from comms.recording.audit import audit
 from comms.bus.tls import TlsFiles, make_run_pki
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.local import run_episode
 from comms.recording.read import read
 from agents.registry import load_config as load

@@ -165,14 +165,15 @@ def test_every_setting_is_a_flag_with_its_description_and_default():
 
 def test_flags_keep_their_types_and_meaning():
     from comms import cli
+    from comms.flags import config_from
 
     p = cli.parser()
     args = p.parse_args(["simulate", "--p-new", "1", "--undirected", "--planner-spread", "half-width",
                          "--depots", "10", "--init", "3"])
-    config = cli.config_from(args)
+    config = config_from(args)
     assert (config.p_new, config.undirected, config.planner.value, config.depots, config.initial_packages) == (
         1.0, True, "half-width", 10, 3)
-    assert cli.config_from(p.parse_args(["simulate"])).undirected is False
+    assert config_from(p.parse_args(["simulate"])).undirected is False
     hub = p.parse_args(["hub", "--hub", "1", "--run", "r", "--sim-config", "c.toml"])
     assert hub.config == "c.toml"
 
@@ -189,7 +190,7 @@ def test_the_command_table_names_every_command_and_its_group():
         assert list(sub.choices) == [name], group
 
 
-HEAVY = ["scipy", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.bus.deploy",
+HEAVY = ["scipy", "cryptography", "matplotlib", "foxglove", "comms.cli.episodes", "comms.cli.experiments", "comms.deploy.deployment",
          "mcap"]
 
 

@@ -13,7 +13,7 @@ import zenoh
 from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config, hub_role, read_credentials
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.bus.hub_node import HubNode
 from comms.bus.node import Node
 from comms.local import run_episode

@@ -13,7 +13,7 @@ import zenoh
 from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config, hub_role, read_credentials
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.faults.plan import FaultPlan, load_plan
 from comms.local import run_episode
 from comms.recording.read import read

@@ -14,7 +14,7 @@ import zenoh
 from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.recording.read import read
 from comms.recording.recorder import Complete, McapSink
 

@@ -22,7 +22,7 @@ from comms.faults.proxy import FaultProxy
 
 class FaultTarget(Protocol):
     """What a fault plan acts on: a deployment's processes, router and links, by name
-    (:class:`comms.bus.deploy.Deployment`)."""
+    (:class:`comms.deploy.deployment.Deployment`)."""
 
     logs: Path
     run: str

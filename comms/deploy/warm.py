@@ -1,11 +1,12 @@
-"""Imported by the role server only (``comms.bus.spawn``): the policy of the run's configuration
+"""Imported by the role server only (``comms.deploy.spawn``): the policy of the run's configuration
 (``mrta run``'s arguments, in ``MRTA_WARM_ARGS``) takes one large turn there, so that what it loads
 at its first large turn (numba's kernels, SciPy's solver: more than a second of CPU per hub at
 10/100) is loaded once, in the server, for every role forked from it. The fork server only imports
 what it preloads, hence the work at import.
 
-The arguments are read as ``mrta run`` reads them; what is wrong with them ``mrta run`` says itself
-(it reads the same ones), so here it only means that nothing is warmed. What fails while warming
+The arguments' configuration flags are read as ``mrta run`` reads them (its other flags are not
+configuration); what is wrong with them ``mrta run`` says itself (it reads the same ones), so here
+it only means that nothing is warmed. What fails while warming
 must not stop the server: it is kept in :data:`failed`, which every role forked from the server
 writes to its log (each hub warms again, :func:`agents.setup.warm`, and acts on a policy's failure)."""
 
@@ -15,8 +16,8 @@ import json
 import os
 
 from agents import setup
-from comms.bus.spawn import WARM_ARGS
-from comms.cli import config_from, parser
+from comms.deploy.spawn import WARM_ARGS
+from comms.flags import Parser, add_episode_flags, config_from
 from world.config import SimulationConfig
 
 failed: str | None = None
@@ -24,8 +25,10 @@ failed: str | None = None
 if os.environ.get(WARM_ARGS):
     config: SimulationConfig | None
     try:
+        flags = Parser(add_help=False, allow_abbrev=False)
+        add_episode_flags(flags)
         with contextlib.redirect_stderr(io.StringIO()):  # argparse's complaint, which mrta run prints
-            config = config_from(parser("run").parse_args(json.loads(os.environ[WARM_ARGS])))
+            config = config_from(flags.parse_known_args(json.loads(os.environ[WARM_ARGS])[1:])[0])
     except (SystemExit, ValueError, OSError):
         config = None
     if config is not None:

@@ -1,12 +1,15 @@
 """Each role of ``mrta run`` alone (router, world, hub, planner, recorder), and ``mrta acl`` for a
-router's configuration: so that roles can run on different machines."""
+router's configuration: so that roles can run on different machines. A role is such a command
+wherever it runs: ``mrta <role> ARGS`` (these are commands of :mod:`comms.cli`), ``python -m
+comms.cli <role> ARGS`` on another host, or :func:`main` in a process forked from the role server
+(:mod:`comms.deploy.spawn`)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from comms.cli import add_episode_flags, config_from
+from comms.flags import Parser, add_episode_flags, config_from, run_command
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -194,3 +197,11 @@ def _acl(sub: argparse._SubParsersAction) -> None:
 
 
 COMMANDS = {"router": _router, "world": _world, "hub": _hub, "planner": _planner, "record": _record, "acl": _acl}
+
+
+def main(args: list[str]) -> int:
+    """The role command ``args`` (``mrta <role> ...``), as :func:`comms.cli.main` runs it."""
+    p = Parser(prog="mrta")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    COMMANDS[args[0]](sub)
+    return run_command(p.parse_args(args))

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from agents.registry import load_config as load
 from comms.bus import wire
 from comms.bus.acl import client_config, hub_role, read_credentials
-from comms.bus.deploy import Deployment
+from comms.deploy.deployment import Deployment
 from comms.local import run_episode
 
 pytestmark = pytest.mark.timeout(180)

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from comms.bus.spawn import WARM_ARGS, Forked
+from comms.deploy.spawn import WARM_ARGS, Forked
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -46,7 +46,7 @@ def _warm_in_a_fresh_process(tmp_path, *run_args: str) -> subprocess.CompletedPr
     env = {**os.environ, WARM_ARGS: json.dumps(["run", *run_args]),
            "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
     env.pop("MRTA_KERNELS", None)
-    script = "import sys, comms.bus.warm as w; print('numba' in sys.modules, w.failed)"
+    script = "import sys, comms.deploy.warm as w; print('numba' in sys.modules, w.failed)"
     return subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
 
 
@@ -82,7 +82,7 @@ def test_the_server_survives_a_failing_policy_and_every_forked_role_logs_what_fa
     assert done.returncode == 0, done.stderr
     assert "boom" in done.stdout and not done.stdout.endswith("None\n")
     log = tmp_path / "hub9.log"
-    script = (f"from comms.bus.spawn import serve, Forked; serve({['run', '--policy', 'failing_policy:Fails']!r}); "
+    script = (f"from comms.deploy.spawn import serve, Forked; serve({['run', '--policy', 'failing_policy:Fails']!r}); "
               f"print(Forked(['hub', '--hub', '9', '--run', 'r'], {str(log)!r}).wait(60))")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
@@ -93,7 +93,7 @@ def test_the_server_survives_a_failing_policy_and_every_forked_role_logs_what_fa
 
 def test_mrta_run_starts_the_role_server_before_it_imports_the_model():
     """So that the server imports what the roles use while mrta run imports what it uses."""
-    script = ("import sys, comms.bus.spawn as spawn; "
+    script = ("import sys, comms.deploy.spawn as spawn; "
               "spawn.serve = lambda args: sys.exit(print('agents.registry' in sys.modules, args)); "
               "from comms.cli import main; main(['run', '--trials', '1'])")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)

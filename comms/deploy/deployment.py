@@ -9,7 +9,7 @@ admin space (asked over the router's local Unix socket), each role's start from 
 the world's progress from its commits and the results from the results it publishes; it reads no
 child's output (their diagnostics go to their logs).
 The routers start as commands of their own (they import little, and the others wait for their
-ports); every other role here is forked from the role server (``comms.bus.spawn``), which imports what
+ports); every other role here is forked from the role server (``comms.deploy.spawn``), which imports what
 the roles import while the routers start; a role run elsewhere (``hosts``) is a command.
 Every process is stopped at the end, on failure and on Ctrl-C (children run in their own session,
 so the terminal's Ctrl-C reaches only this process, which then stops them in order: the recorder
@@ -44,13 +44,13 @@ import zenoh
 
 from agents.registry import spec
 from comms.bus import acl, wire
-from comms.bus.injector import FaultInjector
 from comms.bus.live import LiveView, Watcher
 from comms.bus.private import private_dir, private_write
 from comms.bus.router import locators
-from comms.bus.spawn import Forked, serve
 from comms.bus.tls import UNIX_SOCKET, TlsFiles, make_run_pki
 from comms.bus.wire import Keys
+from comms.deploy.injector import FaultInjector
+from comms.deploy.spawn import Forked, serve
 from comms.faults.plan import FaultPlan
 from comms.faults.proxy import FaultProxy
 from world.config import SimulationConfig

@@ -1,6 +1,6 @@
 """Roles of ``mrta run`` forked from a role server that has imported, once, what every role imports.
 
-Each role is ``mrta <role> ARGS`` (:func:`comms.cli.main`). Started as a command, every one of them
+Each role is ``mrta <role> ARGS`` (:func:`comms.deploy.roles.main`). Started as a command, every one of them
 would spend most of a second of CPU importing the same modules (numpy, networkx, pydantic, zenoh,
 the model), all at once on a machine of few cores; forked from the server it starts with them
 imported. The server is multiprocessing's fork server (a fresh interpreter, never a fork of a
@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROLE_MODULES = ["comms.cli.roles", "comms.bus.session", "comms.bus.world_node", "comms.bus.hub_node",
+ROLE_MODULES = ["comms.deploy.roles", "comms.bus.session", "comms.bus.world_node", "comms.bus.hub_node",
                 "comms.bus.planner_node", "comms.recording.recorder"]
 WARM_ARGS = "MRTA_WARM_ARGS"  # the ``mrta run`` arguments (JSON) whose configuration's policy the server warms
 _CONTEXT = multiprocessing.get_context("forkserver")
@@ -34,10 +34,10 @@ _CONTEXT = multiprocessing.get_context("forkserver")
 def serve(run_args: list[str] | None = None) -> None:
     """Start the role server (if it is not running): called ahead, it imports while other work goes on.
     With ``run_args`` (``mrta run``'s arguments) it also warms their configuration's policy
-    (``comms.bus.warm``)."""
+    (``comms.deploy.warm``)."""
     from multiprocessing import forkserver
 
-    _CONTEXT.set_forkserver_preload(ROLE_MODULES + (["comms.bus.warm"] if run_args else []))
+    _CONTEXT.set_forkserver_preload(ROLE_MODULES + (["comms.deploy.warm"] if run_args else []))
     if run_args:  # the server starts with this process's environment
         os.environ[WARM_ARGS] = json.dumps(run_args)
     try:
@@ -86,9 +86,9 @@ def _role(args: list[str], log: str, env: dict[str, str]) -> None:
         os.dup2(to, fd)
     os.close(null)
     os.close(out)
-    failed = getattr(sys.modules.get("comms.bus.warm"), "failed", None)
+    failed = getattr(sys.modules.get("comms.deploy.warm"), "failed", None)
     if failed:
         print(f"role server: warming the run's policy failed: {failed}", file=sys.stderr, flush=True)
-    from comms.cli import main
+    from comms.deploy.roles import main
 
     sys.exit(main(args))
