@@ -73,7 +73,7 @@ def ibr_respond_alone(p, claim_best, claim_fail, use_max) -> int:
     """:func:`ibr_respond` of a lone drone (no other drone of its hub chooses): its first package of
     largest positive gain over the claims alone, else -1."""
     gains = list(map(operator.sub, p, claim_best) if use_max else map(operator.mul, p, claim_fail))
-    best = max(gains, default=0.0)
+    best = max([0.0, *gains])  # 0.0 first: a NaN gain is passed over, as the kernel's comparisons pass it
     return gains.index(best) if best > 0.0 else -1
 
 

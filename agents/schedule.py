@@ -24,7 +24,7 @@ from world.comm_schedule import CommSchedule
 from world.streams import counter_uniform, counter_uniform_words, pack
 
 _HUB_ORDER, _DRONE_ORDER = 1, 2
-_BLOCK = 256  # ticks whose round-1 orders are drawn together (one vectorised hash per block)
+_BLOCK = 256  # ticks whose round-1 orders are drawn together (one vectorised hash per block, of drones: per chunk)
 _T_LIMIT = 1 << 24  # the counter word's tick field
 _FEW = 3  # idle drones drawn one by one (about 1.3 us each; a block of 256 ticks x 16 drones costs about 60 us)
 _CHUNK = 16  # drones per block of draws
@@ -113,7 +113,7 @@ class TurnSchedule:
         same bits however drawn). A few drones draw one after another; round 1 of a hub with more idle
         drones than _FEW reads blocks of draws, each for a block of ticks and _CHUNK consecutive
         drones, drawn at once when first read (most turns have one idle drone or a few, where a block
-        would mostly be thrown away; a hub's drones are consecutive, so it reads one chunk or two)."""
+        would mostly be thrown away; a hub's drones have consecutive numbers, so it reads few chunks)."""
         if len(drones) < 2:
             return list(drones)
         if r == 1 and len(drones) > _FEW:

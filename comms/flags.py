@@ -97,6 +97,39 @@ def add_episode_flags(p: argparse.ArgumentParser, config_flag: str = "--config")
                    help="turn on the named reference behaviours (a [reference] table in TOML): " + ", ".join(SWITCHES))
 
 
+def add_run_flags(r: argparse.ArgumentParser) -> None:
+    """``mrta run``'s own flags, beside the configuration's (here, not with the command: its role server
+    reads the run's arguments as the run does, :mod:`comms.deploy.warm`)."""
+    r.add_argument("--logs", default="logs", help="folder for the run's folder and recording (default logs)")
+    r.add_argument("--round-timeout", type=float, default=10.0, dest="round_timeout",
+                   help="seconds the world waits for a hub's proposal in a round (default 10)")
+    r.add_argument("--realtime", type=float, metavar="SECONDS",
+                   help="pace ticks by the wall clock, one tick every SECONDS (default: lockstep, as fast as possible)")
+    r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    r.add_argument("--per-package", action="store_true", dest="per_package", help="as for simulate")
+    r.add_argument("--faults", metavar="FILE.toml",
+                   help="a fault plan: kill, stall or restart roles, delay, drop or cut a hub's link, at given ticks "
+                   "(see comms/faults/plan.py and the README's 'Faults and what happens')")
+    r.add_argument("--live", action="store_true",
+                   help="serve the map (hubs, drones, packages) on a Foxglove WebSocket server during the run")
+    r.add_argument("--live-port", type=int, default=8765, dest="live_port", help="its port (default 8765; 0: any free)")
+    r.add_argument("--tls", action="store_true",
+                   help="mutual TLS on every link, with a CA, certificates and keys made for this run "
+                   "(logs/<run>/credentials)")
+    r.add_argument("--sites", type=int, default=1,
+                   help="routers, one per site, linked to site 1's; hubs split over them in blocks "
+                   "(needs --tls; default 1)")
+
+
+
+def run_config(argv: list[str]) -> SimulationConfig:
+    """The configuration of ``mrta run ARGV``, read as that command reads it (its role server warms it
+    ahead, :mod:`comms.deploy.warm`); bad arguments end it as they end the command."""
+    p = Parser(prog="mrta run")
+    add_episode_flags(p)
+    add_run_flags(p)
+    return config_from(p.parse_args(argv))
+
 def config_from(args: argparse.Namespace, **changes: Any) -> SimulationConfig:
     """The configuration of the flags (and the file they name), through the one loader."""
     from agents import registry

@@ -13,7 +13,7 @@ from typing import Any
 
 from agents.registry import decentralised, names, spec
 from comms.cli import add_cluster_flag, executor_from, progress_bar
-from comms.flags import add_episode_flags, config_from
+from comms.flags import add_episode_flags, add_run_flags, config_from
 from world.config import ConfigError
 from world.summary import batch_output, describe
 
@@ -207,25 +207,7 @@ def _run(sub: argparse._SubParsersAction) -> None:
         "hub's sensed packages and idle drones: the one deliberately centralised role, allowed only "
         "under the complete graph.")
     add_episode_flags(r)
-    r.add_argument("--logs", default="logs", help="folder for the run's folder and recording (default logs)")
-    r.add_argument("--round-timeout", type=float, default=10.0, dest="round_timeout",
-                   help="seconds the world waits for a hub's proposal in a round (default 10)")
-    r.add_argument("--realtime", type=float, metavar="SECONDS",
-                   help="pace ticks by the wall clock, one tick every SECONDS (default: lockstep, as fast as possible)")
-    r.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    r.add_argument("--per-package", action="store_true", dest="per_package", help="as for simulate")
-    r.add_argument("--faults", metavar="FILE.toml",
-                   help="a fault plan: kill, stall or restart roles, delay, drop or cut a hub's link, at given ticks "
-                   "(see comms/faults/plan.py and the README's 'Faults and what happens')")
-    r.add_argument("--live", action="store_true",
-                   help="serve the map (hubs, drones, packages) on a Foxglove WebSocket server during the run")
-    r.add_argument("--live-port", type=int, default=8765, dest="live_port", help="its port (default 8765; 0: any free)")
-    r.add_argument("--tls", action="store_true",
-                   help="mutual TLS on every link, with a CA, certificates and keys made for this run "
-                   "(logs/<run>/credentials)")
-    r.add_argument("--sites", type=int, default=1,
-                   help="routers, one per site, linked to site 1's; hubs split over them in blocks "
-                   "(needs --tls; default 1)")
+    add_run_flags(r)
     r.set_defaults(func=cmd_run)
 
 

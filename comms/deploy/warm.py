@@ -4,9 +4,9 @@ at its first large turn (numba's kernels, SciPy's solver: more than a second of 
 10/100) is loaded once, in the server, for every role forked from it. The fork server only imports
 what it preloads, hence the work at import.
 
-The arguments' configuration flags are read as ``mrta run`` reads them (its other flags are not
-configuration); what is wrong with them ``mrta run`` says itself (it reads the same ones), so here
-it only means that nothing is warmed. What fails while warming
+The arguments are read as ``mrta run`` reads them (:func:`comms.flags.run_config`);
+what is wrong with them ``mrta run`` says itself (it reads the same ones), so here it only means
+that nothing is warmed. What fails while warming
 must not stop the server: it is kept in :data:`failed`, which every role forked from the server
 writes to its log (each hub warms again, :func:`agents.setup.warm`, and acts on a policy's failure)."""
 
@@ -17,7 +17,7 @@ import os
 
 from agents import setup
 from comms.deploy.spawn import WARM_ARGS
-from comms.flags import Parser, add_episode_flags, config_from
+from comms.flags import run_config
 from world.config import SimulationConfig
 
 failed: str | None = None
@@ -25,10 +25,9 @@ failed: str | None = None
 if os.environ.get(WARM_ARGS):
     config: SimulationConfig | None
     try:
-        flags = Parser(add_help=False, allow_abbrev=False)
-        add_episode_flags(flags)
-        with contextlib.redirect_stderr(io.StringIO()):  # argparse's complaint, which mrta run prints
-            config = config_from(flags.parse_known_args(json.loads(os.environ[WARM_ARGS])[1:])[0])
+        with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+            # argparse's complaint (or help), which mrta run prints
+            config = run_config(json.loads(os.environ[WARM_ARGS])[1:])
     except (SystemExit, ValueError, OSError):
         config = None
     if config is not None:

@@ -119,3 +119,27 @@ def test_a_row_one_by_one_is_prepared_success_at_the_edges():
             got = Columns(now, packages).p_list(h)
             assert np.array(got).tobytes() == np.array([prepared_success(d - now, mus[h], invs[h]) for d in deadlines]).tobytes()
     assert {0.0, 1.0} <= set(Columns(0, packages).p_list(1) + Columns(5, packages).p_list(1))  # both clips bound
+
+
+def test_the_book_keeps_its_packages_in_order_and_a_given_table_unchanged():
+    """Packages coming, attempted and expiring in any order: each step's table is the known packages by
+    number with their rows and deadlines, and a table handed out before stays as it was."""
+    config = load_config()
+    scenario = setup.scenario(config)
+    tasks = setup.world(config, 3).tasks
+    rng = np.random.default_rng(8)
+    book = TaskBook(scenario, Spread.STD)
+    given = []
+    for t in range(0, 160, 2):
+        book.add([tasks[i] for i in rng.choice(len(tasks), int(rng.integers(0, 4)), replace=False)])
+        if rng.random() < 0.5:
+            book.mark_attempted(rng.choice(len(tasks), 2, replace=False).tolist())
+        if book.available(t):
+            packages = book.columns(t).packages
+            assert packages.ids == sorted(book._rows)
+            assert packages.rows == [book._rows[k] for k in packages.ids]
+            assert packages.deadline_list == [row[1] for row in packages.rows]
+            given.append((packages, list(packages.ids), list(packages.rows), list(packages.deadline_list)))
+    assert len(given) > 30
+    for packages, ids, rows, deadlines in given:
+        assert (packages.ids, packages.rows, packages.deadline_list) == (ids, rows, deadlines)

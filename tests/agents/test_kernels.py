@@ -103,6 +103,11 @@ def test_lone_drone_kernels_are_the_kernels():
         x = [IDLE]
         kernels.edd_respond(row, deadlines, [not f < 1.0 for f in fail], x)
         assert kernels.edd_respond_alone(row, deadlines, fail) == x[0]
+    for row, claims in (([np.nan, 0.5], [0.0, 0.0]), ([0.5, 0.7], [np.nan, 0.0]), ([np.nan], [0.0])):  # NaN passed over
+        for use_max in (True, False):
+            x = [IDLE]
+            kernels.ibr_respond(row, claims, [1.0 - c for c in claims], x, use_max, [0.0] * len(row))
+            assert kernels.ibr_respond_alone(row, claims, [1.0 - c for c in claims], use_max) == x[0]
 
 
 @pytest.mark.parametrize("policy", [IBR(), EDD()])
