@@ -221,12 +221,16 @@ class Hungarian:
             return [IDLE] * n
         # each drone's p over the free columns; consecutive drones with the same share a row (a hub's do)
         flat = view.p + view.pending if view.pending else view.p
-        cells = zip(*[iter(flat)] * k) if len(free) == k else zip(*[flat[c::k] for c in free])
         rows: list[tuple[float, ...]] = []
         of: list[int] = []
-        for row, same in itertools.groupby(cells):
-            of += [len(rows)] * len(list(same))
-            rows.append(row)
+        if len(flat) == k:  # a lone drone (most turns): its row
+            rows.append(tuple(flat) if len(free) == k else tuple([flat[c] for c in free]))
+            of.append(0)
+        else:
+            cells = zip(*[iter(flat)] * k) if len(free) == k else zip(*[flat[c::k] for c in free])
+            for row, same in itertools.groupby(cells):
+                of += [len(rows)] * len(list(same))
+                rows.append(row)
         ids = view.drones + view.pending_drones
         tasks = [view.tasks[c] for c in free]
         pairs = small_assignment(rows, of, ids, tasks, free, k)
