@@ -1,7 +1,8 @@
 """What every ``mrta`` command shares on its command line, and a role of ``mrta run`` too (it is such a
 command, forked or started alone: :mod:`comms.deploy.roles`): the configuration flags, generated from the
 configuration's fields (name, type, choices, default, description) so that a new setting is a flag
-of every command that runs episodes; and the one-line errors (exit status 2) for bad input."""
+of every command that runs episodes; ``mrta run``'s own flags, which its role server reads too; and
+the one-line errors (exit status 2) for bad input."""
 
 from __future__ import annotations
 
@@ -119,7 +120,6 @@ def add_run_flags(r: argparse.ArgumentParser) -> None:
     r.add_argument("--sites", type=int, default=1,
                    help="routers, one per site, linked to site 1's; hubs split over them in blocks "
                    "(needs --tls; default 1)")
-
 
 
 def run_config(argv: list[str]) -> SimulationConfig:
