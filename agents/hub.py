@@ -340,7 +340,7 @@ class Hub:
         started = time.perf_counter()
         self.last_round = r
         if not self.can_plan(t):
-            return Proposal(t, r, self.hub, (), False, time.perf_counter() - started)
+            return _tuple(Proposal, (t, r, self.hub, (), False, time.perf_counter() - started))
         cols = self._columns(t)
         claims = self._claims(t, r, cols) if self._peer_proposals else None
         pending = self._pending(t, r) if self._peer_idle else []

@@ -11,6 +11,7 @@ import enum
 import sys
 import types
 import typing
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any, NoReturn
 
 if TYPE_CHECKING:
@@ -22,6 +23,16 @@ EXIT_USAGE = 2
 class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse would print the usage too)
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def commands_parser(commands: Iterable[Callable[[argparse._SubParsersAction], None]],
+                    description: str | None = None) -> Parser:
+    """The ``mrta`` parser of these commands (each adds its own subparser)."""
+    p = Parser(prog="mrta", description=description)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for add in commands:
+        add(sub)
+    return p
 
 
 def policy_ref(value: str) -> str:

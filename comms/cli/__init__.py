@@ -20,7 +20,7 @@ import time
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
-from comms.flags import Parser, run_command
+from comms.flags import commands_parser, run_command
 
 if TYPE_CHECKING:
     from comms.cluster import Executor
@@ -85,13 +85,10 @@ def executor_from(args: argparse.Namespace) -> Iterator[Executor]:
 
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser: of ``command`` alone if it is one, else of every command."""
-    p = Parser(prog="mrta", description="Decentralized dynamic multi-robot task allocation: drones at hubs "
-               "deliver packages with time windows under stochastic travel times and communication limits.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for name, group in COMMANDS.items():
-        if command not in COMMANDS or name == command:
-            importlib.import_module(group).COMMANDS[name](sub)
-    return p
+    return commands_parser((importlib.import_module(group).COMMANDS[name] for name, group in COMMANDS.items()
+                            if command not in COMMANDS or name == command),
+                           "Decentralized dynamic multi-robot task allocation: drones at hubs deliver packages "
+                           "with time windows under stochastic travel times and communication limits.")
 
 
 def main(argv: list[str] | None = None) -> int:

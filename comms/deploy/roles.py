@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from comms.flags import Parser, add_episode_flags, config_from, run_command
+from comms.flags import add_episode_flags, commands_parser, config_from, run_command
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -201,7 +201,4 @@ COMMANDS = {"router": _router, "world": _world, "hub": _hub, "planner": _planner
 
 def main(args: list[str]) -> int:
     """The role command ``args`` (``mrta <role> ...``), as :func:`comms.cli.main` runs it."""
-    p = Parser(prog="mrta")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
-    COMMANDS[args[0]](sub)
-    return run_command(p.parse_args(args))
+    return run_command(commands_parser([COMMANDS[args[0]]]).parse_args(args))
